@@ -1,0 +1,11 @@
+# KUKA LBR iiwa 14 R820 (our URDF, public figures; see robots/iiwa14/README.md)
+name: iiwa14
+description: KUKA LBR iiwa 14 R820, 7 DoF, torque-controlled
+urdf: iiwa14/iiwa14.urdf
+flange_frame: flange
+base: {xyz: [0.0, 0.0, 0.0], rpy_deg: [0.0, 0.0, 0.0]}
+q_home: [0.0, 0.5, 0.0, -1.4, 0.0, 1.2, 0.0]
+damping: 0.5
+friction: 0.0
+# published maximum joint accelerations (rad/s^2)
+acceleration: [8.57, 8.57, 8.74, 11.36, 12.23, 15.72, 15.72]
