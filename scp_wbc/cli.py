@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "scp_wbc.expert.commands",
     "scp_wbc.policy.commands",
     "scp_wbc.eval.commands",
+    "scp_wbc.eval.loop_commands",
     "scp_wbc.bench.commands",
 )
 

@@ -1,0 +1,1 @@
+"""MuJoCo world: task surfaces, tools, scene building, the torque-controlled plant, cameras."""

@@ -151,7 +151,7 @@ class SurfaceSpec:
     path: str | None = None
     # not dataclass fields (so that to_dict round-trips): typed params and the file's folder
     parsed = None
-    base_dir: Path | None = None
+    base_dir = None  # Path | None
 
     def validate(self, source: str) -> None:
         self.parsed = from_dict(PARAMS_TYPES[self.type], dict(self.params), source, prefix="surface.params")

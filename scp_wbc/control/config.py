@@ -1,0 +1,215 @@
+"""Controller configuration: the ``controller:`` block of a task file.
+
+Every gain is in SI units. A ``kd`` left at ``null`` is critically damped, ``2 * sqrt(kp)``.
+The whole block is loaded strictly by :func:`scp_wbc.config.from_dict`, so a typo names
+its file and key. :meth:`WholeBodyController.configure` applies a new block between episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from scp_wbc.config import ConfigError, check_range
+
+Backend = Literal["proxsuite", "daqp", "quadprog", "osqp"]
+
+
+def critically_damped(kp: float, kd: float | None) -> float:
+    """``kd`` if given, else ``2 sqrt(kp)`` (unit-mass critical damping)."""
+    return 2.0 * math.sqrt(kp) if kd is None else float(kd)
+
+
+def _check_gains(source: str, prefix: str, obj: object, names: tuple[str, ...]) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if value is not None:
+            check_range(source, f"{prefix}.{name}", value, 0.0)
+
+
+@dataclass
+class FrameTaskConfig:
+    """Tool pose tracking (:class:`~scp_wbc.control.tasks.FrameTask`).
+
+    ``frame: surface`` expresses the error in the contact frame (t1, t2, n): ``weight_tangential``
+    applies to t1/t2, ``weight_normal`` to n; with ``frame: world`` they apply to world x/y and z.
+    ``mask`` (6 booleans, [x y z rx ry rz] in the chosen frame) switches single rows off.
+    """
+
+    active: bool = True
+    frame: Literal["world", "surface"] = "surface"
+    weight_tangential: float = 1.0
+    weight_normal: float = 1.0
+    weight_orientation: float = 0.5
+    kp_position: float = 400.0
+    kd_position: float | None = None
+    kp_orientation: float = 400.0
+    kd_orientation: float | None = None
+    mask: list[bool] = field(default_factory=lambda: [True] * 6)
+
+    def validate(self, source: str) -> None:
+        _check_gains(source, "controller.frame", self,
+                     ("weight_tangential", "weight_normal", "weight_orientation", "kp_position",
+                      "kd_position", "kp_orientation", "kd_orientation"))
+        if len(self.mask) != 6:
+            raise ConfigError(f"{source}: key 'controller.frame.mask': expected 6 booleans, got {len(self.mask)}")
+
+
+@dataclass
+class NormalAlignmentConfig:
+    """Tool z axis aligned with -n (:class:`~scp_wbc.control.tasks.NormalAlignmentTask`)."""
+
+    active: bool = True
+    weight: float = 1.0
+    kp: float = 400.0
+    kd: float | None = None
+
+    def validate(self, source: str) -> None:
+        _check_gains(source, "controller.normal_alignment", self, ("weight", "kp", "kd"))
+
+
+@dataclass
+class ContactForceConfig:
+    """Normal-force regulation (:class:`~scp_wbc.control.tasks.ContactForceTask`).
+
+    Force command ``f = f_ref + kp (f_ref - f_est) + ki I`` (N) with the leaky integral
+    ``dI/dt = (f_ref - f_est) - leak I`` clamped to ``|ki I| <= integral_limit`` N; the command is
+    clamped to ``[0, max_force]``. Along the normal, the frame task keeps only damping
+    ``normal_damping`` (1/s), so tangential motion stays position-controlled.
+    """
+
+    active: bool = True
+    force_ref: float = 10.0
+    kp: float = 0.3
+    ki: float = 8.0
+    leak: float = 0.5
+    integral_limit: float = 10.0
+    max_force: float = 40.0
+    normal_damping: float = 30.0
+
+    def validate(self, source: str) -> None:
+        _check_gains(source, "controller.force", self,
+                     ("force_ref", "kp", "ki", "leak", "integral_limit", "max_force", "normal_damping"))
+
+
+@dataclass
+class PostureConfig:
+    """Null-space posture (:class:`~scp_wbc.control.tasks.PostureTask`); ``q_ref`` null = robot home."""
+
+    active: bool = True
+    weight: float = 1e-3
+    kp: float = 25.0
+    kd: float | None = None
+    q_ref: list[float] | None = None
+
+    def validate(self, source: str) -> None:
+        _check_gains(source, "controller.posture", self, ("weight", "kp", "kd"))
+
+
+@dataclass
+class DampingConfig:
+    """Joint-acceleration regularisation towards ``-kd dq`` (:class:`~scp_wbc.control.tasks.DampingTask`)."""
+
+    active: bool = True
+    weight: float = 1e-5
+    kd: float = 5.0
+
+    def validate(self, source: str) -> None:
+        _check_gains(source, "controller.damping", self, ("weight", "kd"))
+
+
+@dataclass
+class LimitsConfig:
+    """Hard joint limits in the QP.
+
+    ``position_margin`` rad is kept from each position limit; the braking distance uses the
+    deceleration ``brake_fraction * a_max``. ``velocity_margin`` / ``torque_margin`` are fractions
+    of ``v_max`` / ``tau_max`` kept in reserve.
+    """
+
+    position: bool = True
+    velocity: bool = True
+    torque: bool = True
+    position_margin: float = 0.05
+    brake_fraction: float = 0.5
+    velocity_margin: float = 0.05
+    torque_margin: float = 0.02
+
+    def validate(self, source: str) -> None:
+        check_range(source, "controller.limits.position_margin", self.position_margin, 0.0, 0.5)
+        check_range(source, "controller.limits.brake_fraction", self.brake_fraction, 1e-3, 1.0)
+        check_range(source, "controller.limits.velocity_margin", self.velocity_margin, 0.0, 0.9)
+        check_range(source, "controller.limits.torque_margin", self.torque_margin, 0.0, 0.9)
+
+
+@dataclass
+class EstimatorConfig:
+    """Generalised momentum observer (:class:`~scp_wbc.control.estimation.MomentumObserver`).
+
+    ``gain`` 1/s (observer bandwidth); ``pinv_damping`` is the damping of the pseudo-inverse of
+    J^T (N m); ``force_only`` estimates the 3-D tool force only (point contact) instead of a wrench.
+    """
+
+    gain: float = 60.0
+    pinv_damping: float = 1e-3
+    force_only: bool = True
+    model_joint_damping: bool = True
+
+    def validate(self, source: str) -> None:
+        check_range(source, "controller.estimator.gain", self.gain, 1e-3, 1e4)
+        check_range(source, "controller.estimator.pinv_damping", self.pinv_damping, 0.0)
+
+
+@dataclass
+class ImpedanceConfig:
+    """Cartesian impedance law (``mode: impedance``, the ACP baseline).
+
+    ``stiffness`` [N/m x3, N m/rad x3] is the default when a reference carries none;
+    damping ``D = 2 damping_ratio sqrt(K Lambda)`` with the task-space inertia diagonal.
+    """
+
+    stiffness: list[float] = field(default_factory=lambda: [800.0, 800.0, 800.0, 60.0, 60.0, 60.0])
+    damping_ratio: float = 1.0
+    nullspace_stiffness: float = 10.0
+    nullspace_damping: float | None = None
+
+    def validate(self, source: str) -> None:
+        if len(self.stiffness) != 6 or any(k < 0 for k in self.stiffness):
+            raise ConfigError(f"{source}: key 'controller.impedance.stiffness': expected 6 values >= 0")
+        check_range(source, "controller.impedance.damping_ratio", self.damping_ratio, 0.0)
+        check_range(source, "controller.impedance.nullspace_stiffness", self.nullspace_stiffness, 0.0)
+
+
+@dataclass
+class ControllerConfig:
+    """The ``controller:`` block of a task file.
+
+    ``mode: qp`` runs the task-space QP; ``mode: impedance`` the Cartesian impedance law.
+    ``backend`` picks the QP solver (``proxsuite`` keeps a warm-started dense QP object; the
+    others go through qpsolvers). ``fallback_damping`` N m s/rad is the joint damping of the
+    safe torque used when the QP fails. ``compensate_joint_damping`` adds the model's viscous
+    joint damping ``D dq`` to the torque.
+    """
+
+    mode: Literal["qp", "impedance"] = "qp"
+    backend: Backend = "proxsuite"
+    frame: FrameTaskConfig = field(default_factory=FrameTaskConfig)
+    normal_alignment: NormalAlignmentConfig = field(default_factory=NormalAlignmentConfig)
+    force: ContactForceConfig = field(default_factory=ContactForceConfig)
+    posture: PostureConfig = field(default_factory=PostureConfig)
+    damping: DampingConfig = field(default_factory=DampingConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
+    regularisation: float = 1e-8
+    fallback_damping: float = 5.0
+    compensate_joint_damping: bool = True
+    qp_eps: float = 1e-9
+    qp_max_iter: int = 200
+
+    def validate(self, source: str) -> None:
+        check_range(source, "controller.regularisation", self.regularisation, 0.0)
+        check_range(source, "controller.fallback_damping", self.fallback_damping, 0.0)
+        check_range(source, "controller.qp_eps", self.qp_eps, 1e-14, 1e-2)
+        check_range(source, "controller.qp_max_iter", self.qp_max_iter, 1)

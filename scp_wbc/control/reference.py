@@ -1,0 +1,75 @@
+"""What the controller is asked to do each tick: the tool reference and the contact frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Reference:
+    """Tool reference in the world frame.
+
+    Attributes:
+        pose: (4, 4) world <- tool target.
+        twist: (6,) reference tool velocity [v (m/s); w (rad/s)], world axes.
+        accel: (6,) reference classical acceleration [m/s^2; rad/s^2], world axes (feed-forward).
+        force_normal: normal force reference (N, pushing into the surface); ``None`` uses the
+            configured ``force_ref``.
+        stiffness: (6,) impedance stiffness [N/m x3; N m/rad x3] for ``mode: impedance``;
+            ``None`` uses the configured default.
+    """
+
+    pose: np.ndarray
+    twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    accel: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    force_normal: float | None = None
+    stiffness: np.ndarray | None = None
+
+    def is_finite(self) -> bool:
+        """True when every number in the reference is finite."""
+        ok = bool(np.all(np.isfinite(self.pose)) and np.all(np.isfinite(self.twist))
+                  and np.all(np.isfinite(self.accel)))
+        if self.force_normal is not None:
+            ok = ok and bool(np.isfinite(self.force_normal))
+        if self.stiffness is not None:
+            ok = ok and bool(np.all(np.isfinite(self.stiffness)))
+        return ok
+
+
+@dataclass
+class ContactFrame:
+    """The surface at the tool.
+
+    Attributes:
+        point: (3,) contact point, world (m).
+        normal: (3,) unit surface normal, world, pointing to the free side (towards the robot).
+        active: True when the tool should be in contact (force control and alignment on).
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    active: bool = True
+
+    def is_finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.point)) and np.all(np.isfinite(self.normal))
+                    and np.linalg.norm(self.normal) > 1e-9)
+
+
+def surface_rotation(normal: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
+    """(3, 3) world rotation with columns (t1, t2, n): n = unit ``normal``, t1 = ``x_hint``
+    projected onto the tangent plane (any tangent if ``x_hint`` is parallel to n), t2 = n x t1."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    t1 = np.asarray(x_hint, float) - n * float(n @ x_hint)
+    norm = np.linalg.norm(t1)
+    if norm < 1e-6:
+        t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        norm = np.linalg.norm(t1)
+    t1 = t1 / norm
+    R = np.empty((3, 3))
+    R[:, 0] = t1
+    R[:, 1] = np.cross(n, t1)
+    R[:, 2] = n
+    return R

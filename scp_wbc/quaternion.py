@@ -1,0 +1,256 @@
+"""Unit-quaternion toolkit, (w, x, y, z) order, vectorised over leading batch dimensions.
+
+Conventions used across the project:
+
+* Hamilton product; ``q`` rotates body vectors into the world, ``R(q) v_body = v_world``.
+* ``log(q)`` returns the 3-vector ``theta/2 * axis`` (the paper's ``log^q``), so the rotation
+  vector is ``2 log(q)`` and the geodesic distance between two orientations is
+  ``2 ||log(q1 * conj(q2))||`` in rad (with the shorter of the two double-cover representatives).
+* World angular velocity ``omega``: ``dq/dt = 0.5 * (0, omega) * q``.
+
+Rotation-matrix conversion uses :mod:`scipy.spatial.transform.Rotation` (scalar-first),
+everything else is plain numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+__all__ = [
+    "QuaternionError",
+    "normalize",
+    "mul",
+    "conj",
+    "log",
+    "exp",
+    "canonical",
+    "distance",
+    "slerp",
+    "make_continuous",
+    "rotate",
+    "quat_from_matrix",
+    "quat_to_matrix",
+    "quat_from_rotvec",
+    "quat_to_rotvec",
+    "karcher_mean",
+    "IDENTITY",
+]
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+_EPS = 1e-12
+
+
+class QuaternionError(ValueError):
+    """Invalid quaternion input (wrong shape, zero norm, NaN)."""
+
+
+def _as_quat(q: np.ndarray, name: str = "q") -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise QuaternionError(f"{name}: expected shape (..., 4) quaternion(s) (w, x, y, z), got {q.shape}")
+    return q
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion(s) ``q / ||q||``; raises :class:`QuaternionError` on zero norm or NaN."""
+    q = _as_quat(q)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if not np.all(np.isfinite(q)):
+        raise QuaternionError("quaternion contains NaN or inf")
+    if np.any(n < 1e-9):
+        raise QuaternionError("quaternion with (near) zero norm cannot be normalised")
+    return q / n
+
+
+def mul(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Hamilton product ``q1 * q2`` (broadcasting over leading dimensions)."""
+    q1 = _as_quat(q1, "q1")
+    q2 = _as_quat(q2, "q2")
+    w1, x1, y1, z1 = np.moveaxis(q1, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(q2, -1, 0)
+    return np.stack(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ],
+        axis=-1,
+    )
+
+
+def conj(q: np.ndarray) -> np.ndarray:
+    """Conjugate ``(w, -x, -y, -z)`` (the inverse of a unit quaternion)."""
+    q = _as_quat(q)
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def canonical(q: np.ndarray) -> np.ndarray:
+    """Double-cover representative with ``w >= 0`` (the same rotation)."""
+    q = _as_quat(q)
+    return np.where(q[..., :1] < 0.0, -q, q)
+
+
+def log(q: np.ndarray) -> np.ndarray:
+    """Logarithmic map ``log^q`` of unit quaternion(s): ``(...,4) -> (...,3)``.
+
+    ``log(q) = arccos(w) * v / ||v||`` with ``v = (x, y, z)`` (0 for the identity). The sign of
+    ``q`` is respected (``log(-q) != log(q)``); apply :func:`canonical` first for the shortest
+    rotation. ``exp(log(q)) == q`` for every unit ``q``.
+    """
+    q = _as_quat(q)
+    w = np.clip(q[..., 0], -1.0, 1.0)
+    v = q[..., 1:]
+    nv = np.linalg.norm(v, axis=-1)
+    # theta = atan2(|v|, w) is accurate near 0 and pi; scale = theta / |v|.
+    theta = np.arctan2(nv, w)
+    small = nv < 1e-9
+    # Near the identity theta/|v| -> 1/w; near -identity the axis is ill-defined: if |v| == 0
+    # exactly the x axis is used (log(-1) = (pi, 0, 0)).
+    near_id = small & (w > 0)
+    scale = np.where(near_id, 1.0 / np.where(w > 0, w, 1.0), theta / np.where(nv > 0, nv, 1.0))
+    out = v * scale[..., None]
+    degenerate = (nv == 0) & (w < 0)
+    if np.any(degenerate):
+        out = np.where(degenerate[..., None], np.array([np.pi, 0.0, 0.0]), out)
+    return out
+
+
+def exp(r: np.ndarray) -> np.ndarray:
+    """Exponential map ``(...,3) -> (...,4)``: ``(cos|r|, sin|r| r/|r|)`` (rotation by ``2|r|``)."""
+    r = np.asarray(r, dtype=float)
+    if r.shape[-1:] != (3,):
+        raise QuaternionError(f"exp: expected shape (..., 3), got {r.shape}")
+    n = np.linalg.norm(r, axis=-1)
+    # sinc form keeps the small-angle limit exact: sin(n)/n -> 1.
+    s = np.sinc(n / np.pi)
+    return np.concatenate([np.cos(n)[..., None], r * s[..., None]], axis=-1)
+
+
+def distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Geodesic distance ``2 ||log^q(q1 * conj(q2))||`` in rad, in ``[0, pi]`` (sign-invariant)."""
+    d = canonical(mul(q1, conj(q2)))
+    # 2 * atan2(|v|, w) with w >= 0 is the rotation angle.
+    return 2.0 * np.arctan2(np.linalg.norm(d[..., 1:], axis=-1), np.clip(d[..., 0], -1.0, 1.0))
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray | float) -> np.ndarray:
+    """Spherical linear interpolation along the shorter arc; ``t`` in [0, 1] broadcasts."""
+    q0 = _as_quat(q0, "q0")
+    q1 = _as_quat(q1, "q1")
+    t = np.asarray(t, dtype=float)
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    r = log(mul(q1, conj(q0)))  # half-angle vector of the relative rotation (w >= 0)
+    return mul(exp(r * t[..., None] if t.ndim else r * t), q0)
+
+
+def make_continuous(q: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+    """Sign-consistent copy of a sequence ``(T, 4)``: ``dot(q[k], q[k-1]) >= 0`` for every k.
+
+    If ``reference`` (4,) is given, ``q[0]`` is first put on its hemisphere.
+    """
+    q = _as_quat(q).copy()
+    if q.ndim != 2:
+        raise QuaternionError(f"make_continuous: expected a (T, 4) sequence, got {q.shape}")
+    if q.shape[0] == 0:
+        return q
+    if reference is not None and np.dot(q[0], _as_quat(reference, "reference")) < 0:
+        q[0] = -q[0]
+    dots = np.sum(q[1:] * q[:-1], axis=-1)
+    # flip count parity: each negative dot toggles the sign of everything after it
+    flips = np.cumsum(dots < 0) % 2
+    q[1:] *= np.where(flips == 1, -1.0, 1.0)[:, None]
+    return q
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vector(s) ``v`` (...,3) by unit quaternion(s) ``q`` (...,4)."""
+    q = _as_quat(q)
+    v = np.asarray(v, dtype=float)
+    u = q[..., 1:]
+    w = q[..., :1]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix/matrices ``(...,3,3)`` -> unit quaternion(s) ``(...,4)`` (w, x, y, z), w >= 0."""
+    R = np.asarray(R, dtype=float)
+    if R.shape[-2:] != (3, 3):
+        raise QuaternionError(f"quat_from_matrix: expected (..., 3, 3), got {R.shape}")
+    flat = R.reshape(-1, 3, 3)
+    q = Rotation.from_matrix(flat).as_quat(scalar_first=True)
+    return canonical(q).reshape(R.shape[:-2] + (4,))
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion(s) ``(...,4)`` (w, x, y, z) -> rotation matrices ``(...,3,3)`` (normalises)."""
+    q = normalize(q)
+    flat = q.reshape(-1, 4)
+    R = Rotation.from_quat(flat, scalar_first=True).as_matrix()
+    return R.reshape(q.shape[:-1] + (3, 3))
+
+
+def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
+    """Rotation vector(s) (axis * angle, rad) -> quaternion(s): ``exp(r / 2)``."""
+    return exp(0.5 * np.asarray(r, dtype=float))
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Quaternion(s) -> shortest rotation vector(s) ``2 log(canonical(q))`` (rad)."""
+    return 2.0 * log(canonical(q))
+
+
+def karcher_mean(
+    quats: np.ndarray,
+    weights: np.ndarray | None = None,
+    *,
+    init: np.ndarray | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 100,
+) -> np.ndarray:
+    """Weighted intrinsic (Karcher) mean on S^3, eq. (weighted_orientation) of the paper.
+
+    Minimises ``sum_i w_i || 2 log^q(q_i * conj(q_D)) ||^2`` over ``q_D`` by Gauss-Newton
+    iterations on the manifold: ``q_D <- exp(sum_i w_i log(q_i conj(q_D)) / sum_i w_i) * q_D``
+    (each ``q_i conj(q_D)`` taken with ``w >= 0`` so the double cover is handled), until the
+    update's rotation angle is below ``tol`` rad or ``max_iter`` iterations.
+
+    Args:
+        quats: ``(..., K, 4)`` orientations; leading dims are independent problems.
+        weights: ``(..., K)`` non-negative weights (default uniform). Each problem needs a
+            positive total weight.
+        init: ``(..., 4)`` start (default: the quaternion with the largest weight).
+        tol: stopping threshold on the update angle (rad).
+        max_iter: iteration cap.
+
+    Returns:
+        ``(..., 4)`` unit mean quaternion(s), ``w >= 0``.
+    """
+    q = normalize(quats)
+    if q.ndim < 2 or q.shape[-2] == 0:
+        raise QuaternionError(f"karcher_mean: expected (..., K, 4) with K >= 1, got {q.shape}")
+    if weights is None:
+        w = np.ones(q.shape[:-1])
+    else:
+        w = np.broadcast_to(np.asarray(weights, dtype=float), q.shape[:-1])
+    if np.any(~np.isfinite(w)) or np.any(w < 0):
+        raise QuaternionError("karcher_mean: weights must be finite and non-negative")
+    wsum = w.sum(axis=-1)
+    if np.any(wsum <= 0):
+        raise QuaternionError("karcher_mean: weights sum to zero")
+    wn = w / wsum[..., None]
+    if init is None:
+        idx = np.argmax(w, axis=-1)
+        mean = np.take_along_axis(q, idx[..., None, None], axis=-2)[..., 0, :]
+    else:
+        mean = normalize(np.broadcast_to(init, q.shape[:-2] + (4,)))
+    for _ in range(max_iter):
+        rel = canonical(mul(q, conj(mean)[..., None, :]))
+        step = np.sum(wn[..., None] * log(rel), axis=-2)
+        mean = normalize(mul(exp(step), mean))
+        if np.max(2.0 * np.linalg.norm(step, axis=-1)) < tol:
+            break
+    return canonical(mean)
