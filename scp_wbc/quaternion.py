@@ -67,17 +67,14 @@ def mul(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Hamilton product ``q1 * q2`` (broadcasting over leading dimensions)."""
     q1 = _as_quat(q1, "q1")
     q2 = _as_quat(q2, "q2")
-    w1, x1, y1, z1 = np.moveaxis(q1, -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(q2, -1, 0)
-    return np.stack(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ],
-        axis=-1,
-    )
+    w1, x1, y1, z1 = q1[..., 0], q1[..., 1], q1[..., 2], q1[..., 3]
+    w2, x2, y2, z2 = q2[..., 0], q2[..., 1], q2[..., 2], q2[..., 3]
+    out = np.empty(np.broadcast_shapes(q1.shape, q2.shape))
+    out[..., 0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    out[..., 1] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    out[..., 2] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    out[..., 3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    return out
 
 
 def conj(q: np.ndarray) -> np.ndarray:
@@ -102,16 +99,25 @@ def log(q: np.ndarray) -> np.ndarray:
     q = _as_quat(q)
     w = np.clip(q[..., 0], -1.0, 1.0)
     v = q[..., 1:]
-    nv = np.linalg.norm(v, axis=-1)
-    # theta = atan2(|v|, w) is accurate near 0 and pi; scale = theta / |v|.
+    nv2 = np.einsum("...i,...i->...", v, v)
+    if np.all(nv2 > 1e-200):  # fast path: no underflow, no exact identity
+        nv = np.sqrt(nv2)
+        return v * (np.arctan2(nv, w) / nv)[..., None]
+    # scaled norm/axis: robust for tiny (sub-normal squared) vector parts
+    m = np.max(np.abs(v), axis=-1)
+    vm = v / np.where(m > 0, m, 1.0)[..., None]
+    nvm = np.linalg.norm(vm, axis=-1)
+    axis = vm / np.where(nvm > 0, nvm, 1.0)[..., None]
+    nv = m * nvm
+    # theta = atan2(|v|, w) is accurate near 0 and pi
     theta = np.arctan2(nv, w)
-    small = nv < 1e-9
-    # Near the identity theta/|v| -> 1/w; near -identity the axis is ill-defined: if |v| == 0
-    # exactly the x axis is used (log(-1) = (pi, 0, 0)).
-    near_id = small & (w > 0)
-    scale = np.where(near_id, 1.0 / np.where(w > 0, w, 1.0), theta / np.where(nv > 0, nv, 1.0))
-    out = v * scale[..., None]
-    degenerate = (nv == 0) & (w < 0)
+    out = theta[..., None] * axis
+    # near the identity theta/|v| -> 1/w: log = v / w to first order
+    near_id = (nv < 1e-9) & (w > 0)
+    if np.any(near_id):
+        out = np.where(near_id[..., None], v / np.where(w > 0, w, 1.0)[..., None], out)
+    # at -identity the axis is undefined: x is used, log(-1) = (pi, 0, 0)
+    degenerate = (m == 0) & (w < 0)
     if np.any(degenerate):
         out = np.where(degenerate[..., None], np.array([np.pi, 0.0, 0.0]), out)
     return out
@@ -122,10 +128,14 @@ def exp(r: np.ndarray) -> np.ndarray:
     r = np.asarray(r, dtype=float)
     if r.shape[-1:] != (3,):
         raise QuaternionError(f"exp: expected shape (..., 3), got {r.shape}")
-    n = np.linalg.norm(r, axis=-1)
-    # sinc form keeps the small-angle limit exact: sin(n)/n -> 1.
-    s = np.sinc(n / np.pi)
-    return np.concatenate([np.cos(n)[..., None], r * s[..., None]], axis=-1)
+    n = np.sqrt(np.einsum("...i,...i->...", r, r))
+    # sin(n)/n with its exact small-angle limit 1
+    small = n < 1e-8
+    s = np.where(small, 1.0 - n * n / 6.0, np.sin(n) / np.where(small, 1.0, n))
+    out = np.empty(r.shape[:-1] + (4,))
+    out[..., 0] = np.cos(n)
+    out[..., 1:] = r * s[..., None]
+    return out
 
 
 def distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:

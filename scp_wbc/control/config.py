@@ -95,9 +95,11 @@ class ContactForceConfig:
 
 @dataclass
 class PostureConfig:
-    """Null-space posture (:class:`~scp_wbc.control.tasks.PostureTask`); ``q_ref`` null = robot home."""
+    """Posture (:class:`~scp_wbc.control.tasks.PostureTask`); ``q_ref`` null = robot home;
+    ``nullspace`` projects it onto the null space of the tool Jacobian."""
 
     active: bool = True
+    nullspace: bool = True
     weight: float = 1e-3
     kp: float = 25.0
     kd: float | None = None

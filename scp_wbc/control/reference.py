@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 
 @dataclass
@@ -29,8 +30,7 @@ class Reference:
 
     def is_finite(self) -> bool:
         """True when every number in the reference is finite."""
-        ok = bool(np.all(np.isfinite(self.pose)) and np.all(np.isfinite(self.twist))
-                  and np.all(np.isfinite(self.accel)))
+        ok = bool(np.isfinite(self.pose).all() and np.isfinite(self.twist).all() and np.isfinite(self.accel).all())
         if self.force_normal is not None:
             ok = ok and bool(np.isfinite(self.force_normal))
         if self.stiffness is not None:
@@ -65,11 +65,11 @@ def surface_rotation(normal: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     t1 = np.asarray(x_hint, float) - n * float(n @ x_hint)
     norm = np.linalg.norm(t1)
     if norm < 1e-6:
-        t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        t1 = pin.skew(n) @ np.array([1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         norm = np.linalg.norm(t1)
     t1 = t1 / norm
     R = np.empty((3, 3))
     R[:, 0] = t1
-    R[:, 1] = np.cross(n, t1)
+    R[:, 1] = pin.skew(n) @ t1
     R[:, 2] = n
     return R

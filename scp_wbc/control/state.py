@@ -27,7 +27,7 @@ class RobotState:
         self.tool_id = robot.frame_id()
         self.q = robot.q_home.copy()
         self.dq = np.zeros(self.n)
-        self.dt = 1e-3
+        self.eye = np.eye(self.n)
         self.update(self.q, self.dq)
 
     def update(self, q: np.ndarray, dq: np.ndarray) -> None:

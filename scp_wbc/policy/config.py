@@ -13,10 +13,13 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import re
+
 import yaml
 
 from scp_wbc.config import ConfigError, check_range, from_dict, to_dict
 
+_FLOAT_RE = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 EXTRA_CHANNELS = ("force", "stiffness", "vt_offset")
 #: Width of each extra action channel.
 EXTRA_DIMS = {"force": 1, "stiffness": 1, "vt_offset": 3}
@@ -27,13 +30,13 @@ PROPRIO_KEYS = ("tool_pos", "tool_rot6d", "joint_pos", "force_est")
 class EncoderConfig:
     """Image and proprioception encoders.
 
-    ``cameras``: camera names to use (empty = all cameras of the dataset, in dataset order);
+    ``cameras``: camera names to use (each must exist in the dataset);
     ``image_size``: (h, w) px images are resized to (if they differ) before cropping;
     ``crop``: (h, w) px random crop at training, centre crop at inference;
     ``width``: channels of the first ResNet-18 stage (64 = standard ResNet-18).
     """
 
-    cameras: list[str] = field(default_factory=list)
+    cameras: list[str] = field(default_factory=lambda: ["wrist", "front"])
     image_size: tuple[int, int] = (96, 96)
     crop: tuple[int, int] = (84, 84)
     width: int = 16
@@ -65,7 +68,7 @@ class DenoiserConfig:
 
     type: Literal["unet1d", "transformer"] = "unet1d"
     step_embed_dim: int = 64
-    down_dims: list[int] = field(default_factory=lambda: [64, 128, 256])
+    down_dims: list[int] = field(default_factory=lambda: [64, 128])
     kernel_size: int = 5
     n_groups: int = 8
     n_layer: int = 4
@@ -190,7 +193,7 @@ def paper_config() -> PolicyConfig:
     """Paper-sized preset (3 cameras, 230x230 crops from 240x240, full-width ResNet-18, U-Net)."""
     return PolicyConfig(
         name="paper",
-        encoder=EncoderConfig(image_size=(240, 240), crop=(230, 230), width=64, feature_dim=64,
+        encoder=EncoderConfig(cameras=["wrist", "front", "side"], image_size=(240, 240), crop=(230, 230), width=64, feature_dim=64,
                               proprio_hidden=256, proprio_dim=64),
         denoiser=DenoiserConfig(step_embed_dim=128, down_dims=[256, 512, 1024], n_emb=256, n_head=4, n_layer=8),
         train=TrainConfig(steps=100_000, warmup_steps=500, val_every=2000, ckpt_every=5000, val_batches=4),
@@ -227,6 +230,8 @@ def apply_overrides(cfg: PolicyConfig, overrides: list[str], source: str = "--ov
             value = yaml.safe_load(raw)
         except yaml.YAMLError as exc:
             raise ConfigError(f"{source}: cannot parse value of {key!r}: {exc}") from exc
+        if isinstance(value, str) and _FLOAT_RE.fullmatch(value.strip()):
+            value = float(value)  # YAML 1.1 reads "1e-4" as a string
         node = data
         parts = key.strip().split(".")
         for p in parts[:-1]:

@@ -240,7 +240,7 @@ class Surface:
         ty = np.cross(n, tx)
         return np.stack([tx, ty, n], axis=-1)
 
-    def project(self, p_world, iterations: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def project(self, p_world, iterations: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface point to world points ``p_world`` (..., 3).
 
         Returns local ``(x, y, signed_distance)``; the distance is along the normal, positive on

@@ -1,0 +1,304 @@
+"""WholeBodyController: task-space QP over joint accelerations, torques out, at 1 kHz."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scp_wbc.control.config import ControllerConfig
+from scp_wbc.control.estimation import MomentumObserver
+from scp_wbc.control.impedance import CartesianImpedance
+from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVelocityLimit
+from scp_wbc.control.qp import DenseQP
+from scp_wbc.control.reference import ContactFrame, Reference, surface_rotation
+from scp_wbc.control.state import RobotState
+from scp_wbc.control.tasks import ContactForceTask, DampingTask, FrameTask, NormalAlignmentTask, PostureTask
+from scp_wbc.robot import RobotModel
+
+
+@dataclass
+class ControlStatus:
+    """What happened in one tick.
+
+    ``solve_time`` (s) and ``iterations`` of the QP; ``active_limits`` names the binding rows
+    (``"position[3]"``...); ``task_errors`` holds ``position`` (m), ``orientation`` (rad),
+    ``alignment`` (rad) and ``force`` (N, reference - estimate) where defined; ``fallback`` is set
+    (with ``fallback_reason``) when the safe torque replaced the QP's; ``clipped`` when the final
+    torque had to be clipped to ``tau_max``; ``stage_times`` (s) per stage.
+    """
+
+    solve_time: float = 0.0
+    iterations: int = 0
+    active_limits: list[str] = field(default_factory=list)
+    task_errors: dict[str, float] = field(default_factory=dict)
+    fallback: bool = False
+    fallback_reason: str = ""
+    clipped: bool = False
+    force_command: float = 0.0
+    force_estimate: float = 0.0
+    qdd: np.ndarray | None = None
+    stage_times: dict[str, float] = field(default_factory=dict)
+
+
+class WholeBodyController:
+    """Joint torques from a tool reference and the surface contact frame.
+
+    Each :meth:`update` runs pinocchio once (:class:`RobotState`), advances the momentum observer,
+    stacks the active tasks (frame, normal alignment, posture, damping) into a least-squares cost
+    over ``qdd`` and the limits (position viability, velocity, torque) into bounds, solves one
+    dense QP and returns ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task)
+    ``+ D dq`` (damping compensation). If the QP fails or anything is non-finite it returns the
+    safe torque ``g + D dq - k_fb dq`` and flags ``fallback``. The torque is always clipped to
+    ``tau_max``.
+    """
+
+    def __init__(self, robot: RobotModel, config: ControllerConfig | None = None, dt: float = 1e-3,
+                 backend: str | None = None) -> None:
+        self.robot = robot
+        self.n = robot.n
+        self.dt = dt
+        self.state = RobotState(robot)
+        self.config = ControllerConfig() if config is None else config
+        self._backend = backend
+        self.frame_task = FrameTask()
+        self.alignment_task = NormalAlignmentTask()
+        self.force_task = ContactForceTask()
+        self.posture_task = PostureTask(robot.q_home)
+        self.damping_task = DampingTask()
+        self.qp: DenseQP | None = None
+        self.configure(self.config)
+        self._last_tau = robot.gravity(robot.q_home)
+        self.fail_next_solve = False  # test hook: the next QP solve is treated as failed
+
+    # ----------------------------------------------------------------- configuration
+    def configure(self, config: ControllerConfig) -> None:
+        """Apply a (new) configuration: gains, weights, active tasks, limits, backend."""
+        c = config
+        self.config = c
+        f = c.frame
+        self.frame_task.frame = f.frame
+        self.frame_task.set_gains(f.weight_tangential, f.weight_normal, f.weight_orientation, f.kp_position,
+                                  f.kd_position, f.kp_orientation, f.kd_orientation, f.mask)
+        self.frame_task.normal_damping = c.force.normal_damping
+        self.alignment_task.set_gains(c.normal_alignment.weight, c.normal_alignment.kp, c.normal_alignment.kd)
+        fc = c.force
+        self.force_task.set_gains(fc.force_ref, fc.kp, fc.ki, fc.leak, fc.integral_limit, fc.max_force)
+        self.posture_task.set_gains(c.posture.weight, c.posture.kp, c.posture.kd)
+        self.posture_task.nullspace = c.posture.nullspace
+        if c.posture.q_ref is not None:
+            if len(c.posture.q_ref) != self.n:
+                raise ValueError(f"controller.posture.q_ref: expected {self.n} values, got {len(c.posture.q_ref)}")
+            self.posture_task.q_ref = np.asarray(c.posture.q_ref, float)
+        self.damping_task.weight, self.damping_task.kd = c.damping.weight, c.damping.kd
+        r, lim = self.robot, c.limits
+        self.position_limit = JointPositionLimit(r.q_min, r.q_max, r.a_max, lim.position_margin, lim.brake_fraction)
+        self.velocity_limit = JointVelocityLimit(r.v_max, lim.velocity_margin)
+        self.torque_limit = JointTorqueLimit(r.tau_max, lim.torque_margin)
+        self.estimator = MomentumObserver(r, c.estimator.gain, c.estimator.pinv_damping, c.estimator.force_only,
+                                          c.estimator.model_joint_damping)
+        ic = c.impedance
+        self.impedance = CartesianImpedance(self.posture_task.q_ref, ic.damping_ratio, ic.nullspace_stiffness,
+                                            ic.nullspace_damping)
+        backend = self._backend or c.backend
+        if self.qp is None or self.qp.backend != backend:
+            self.qp = DenseQP(self.n, self.n, backend, c.qp_eps, c.qp_max_iter)
+        self.qp.eps, self.qp.max_iter = c.qp_eps, c.qp_max_iter
+        self._damp_comp = r.damping.copy() if c.compensate_joint_damping else np.zeros(self.n)
+        self._reg = c.regularisation * np.eye(self.n)
+        self._big = 1e6 * np.ones(self.n)
+
+    @property
+    def backend(self) -> str:
+        return self.qp.backend
+
+    def set_mode(self, mode: str) -> None:
+        """Switch between ``"qp"`` and ``"impedance"``."""
+        if mode not in ("qp", "impedance"):
+            raise ValueError(f"controller mode must be 'qp' or 'impedance', got {mode!r}")
+        self.config.mode = mode
+
+    def reset(self, q: np.ndarray) -> None:
+        """Start a new episode at ``q``: observer, force integrator and warm start are reset."""
+        self.estimator.reset()
+        self.force_task.reset()
+        self.qp.reset()
+        self.state.update(np.asarray(q, float), np.zeros(self.n))
+        self._last_tau = self.state.g.copy()
+
+    # ----------------------------------------------------------------- control
+    def safe_torque(self, dq: np.ndarray) -> np.ndarray:
+        """Gravity compensation plus joint damping (N m), unclipped, at the last state."""
+        return self.state.g + self._damp_comp * dq - self.config.fallback_damping * dq
+
+    def _finish(self, tau: np.ndarray, status: ControlStatus) -> tuple[np.ndarray, ControlStatus]:
+        tau_max = self.robot.tau_max
+        if not np.all(np.isfinite(tau)):
+            tau = np.zeros(self.n)
+            status.fallback, status.fallback_reason = True, status.fallback_reason or "non-finite torque"
+        if np.any(np.abs(tau) > tau_max):
+            tau = np.clip(tau, -tau_max, tau_max)
+            status.clipped = True
+        self._last_tau = tau
+        return tau, status
+
+    def _fallback(self, status: ControlStatus, reason: str, dq: np.ndarray) -> tuple[np.ndarray, ControlStatus]:
+        status.fallback, status.fallback_reason = True, reason
+        return self._finish(self.safe_torque(dq), status)
+
+    def update(self, q: np.ndarray, dq: np.ndarray, tau_measured: np.ndarray | None, reference: Reference,
+               contact: ContactFrame | None = None) -> tuple[np.ndarray, ControlStatus]:
+        """One control tick.
+
+        Args:
+            q, dq: measured joint positions (rad) and velocities (rad/s), arm order.
+            tau_measured: joint torque applied over the last period (N m), for the observer; None skips it.
+            reference: tool reference (world).
+            contact: surface frame at the tool; ``active`` turns on force control and alignment.
+
+        Returns:
+            (tau (n,) N m, within ``+-tau_max``; :class:`ControlStatus`).
+        """
+        perf = time.perf_counter
+        t0 = perf()
+        status = ControlStatus()
+        times = status.stage_times
+        q = np.asarray(q, float)
+        dq = np.asarray(dq, float)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            status.fallback, status.fallback_reason = True, "non-finite state"
+            return self._finish(self.state.g.copy(), status)
+        state = self.state
+        state.update(q, dq)
+        t1 = perf()
+        times["model"] = t1 - t0
+        if tau_measured is not None and np.all(np.isfinite(tau_measured)):
+            self.estimator.update(state, np.asarray(tau_measured, float), self.dt)
+        t2 = perf()
+        times["estimator"] = t2 - t1
+        if not reference.is_finite() or (contact is not None and not contact.is_finite()):
+            self.force_task.reset()
+            return self._fallback(status, "non-finite reference", dq)
+        if self.config.mode == "impedance":
+            return self._impedance_tick(state, reference, status, t2)
+        return self._qp_tick(state, reference, contact, status, t2)
+
+    def _qp_tick(self, state: RobotState, reference: Reference, contact: ContactFrame | None,
+                 status: ControlStatus, t2: float) -> tuple[np.ndarray, ControlStatus]:
+        perf = time.perf_counter
+        c = self.config
+        times = status.stage_times
+        dq = state.dq
+        ft = self.frame_task
+        ft.set_target(reference.pose, reference.twist, reference.accel)
+        in_contact = contact is not None and contact.active
+        bias = self._damp_comp * dq
+        rows_A, rows_b = [], []
+        R_s = None
+        if contact is not None:
+            R_s = surface_rotation(contact.normal, reference.pose[:3, 0])
+        ft.set_surface_rotation(R_s)
+        force_on = in_contact and c.force.active
+        ft.normal_free = force_on
+        if force_on:
+            ftask = self.force_task
+            ftask.set_contact(contact.point, R_s[:, 2])
+            f_est = self.estimator.normal_force(R_s[:, 2])
+            f_cmd = ftask.update(f_est, self.dt, reference.force_normal)
+            bias = bias + ftask.joint_torque(state)
+            status.force_command, status.force_estimate = f_cmd, f_est
+            status.task_errors["force"] = ftask.force_error()
+        else:
+            self.force_task.reset()
+        if c.frame.active:
+            A, b = ft.compute_qp_objective(state)
+            rows_A.append(A)
+            rows_b.append(b)
+            status.task_errors["position"] = ft.position_error(state)
+            status.task_errors["orientation"] = ft.orientation_error(state)
+        if in_contact and c.normal_alignment.active:
+            at = self.alignment_task
+            at.set_surface_rotation(R_s)
+            A, b = at.compute_qp_objective(state)
+            rows_A.append(A)
+            rows_b.append(b)
+            status.task_errors["alignment"] = at.angle_error(state)
+        if c.posture.active:
+            A, b = self.posture_task.compute_qp_objective(state)
+            rows_A.append(A)
+            rows_b.append(b)
+        if c.damping.active:
+            A, b = self.damping_task.compute_qp_objective(state)
+            rows_A.append(A)
+            rows_b.append(b)
+        A = np.concatenate(rows_A) if rows_A else np.zeros((0, self.n))
+        b = np.concatenate(rows_b) if rows_b else np.zeros(0)
+        H = A.T @ A + self._reg
+        g = -(A.T @ b)
+        t3 = perf()
+        times["tasks"] = t3 - t2
+        dt = self.dt
+        lb, ub = -self._big, self._big
+        if c.limits.position:
+            pb = self.position_limit.compute_bounds(state, dt)
+            lb, ub = pb.lower, pb.upper
+        if c.limits.velocity:
+            vb = self.velocity_limit.compute_bounds(state, dt)
+            lb, ub = np.maximum(lb, vb.lower), np.minimum(ub, vb.upper)
+        if c.limits.torque:
+            tb = self.torque_limit.compute_bounds(state, dt, bias)
+            C, l, u = tb.C, tb.lower, tb.upper
+        else:
+            C, l, u = state.M, -self._big, self._big
+        t4 = perf()
+        times["limits"] = t4 - t3
+        if self.fail_next_solve:
+            self.fail_next_solve = False
+            times["qp"] = 0.0
+            return self._fallback(status, "qp failed (injected)", dq)
+        res = self.qp.solve(H, g, C, l, u, lb, ub)
+        t5 = perf()
+        times["qp"] = t5 - t4
+        status.solve_time, status.iterations = res.solve_time, res.iterations
+        if not res.success:
+            return self._fallback(status, f"qp failed ({res.status})", dq)
+        qdd = res.x
+        status.qdd = qdd
+        tau = state.M @ qdd + state.h + bias
+        self._record_active(status, qdd, lb, ub, tau)
+        out = self._finish(tau, status)
+        times["output"] = perf() - t5
+        return out
+
+    def _record_active(self, status: ControlStatus, qdd: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                       tau: np.ndarray) -> None:
+        tol = 1e-6
+        c = self.config.limits
+        box = (qdd >= ub - tol * np.maximum(1.0, np.abs(ub))) | (qdd <= lb + tol * np.maximum(1.0, np.abs(lb)))
+        names = status.active_limits
+        if box.any():
+            pb = self.position_limit.compute_bounds(self.state, self.dt) if c.position else None
+            for i in np.flatnonzero(box):
+                hit_pos = pb is not None and (abs(qdd[i] - pb.upper[i]) <= tol * max(1.0, abs(pb.upper[i]))
+                                              or abs(qdd[i] - pb.lower[i]) <= tol * max(1.0, abs(pb.lower[i])))
+                names.append(f"{'position' if hit_pos else 'velocity'}[{i}]")
+        if c.torque:
+            lim = self.torque_limit.tau_lim
+            for i in np.flatnonzero(np.abs(tau) >= lim * (1.0 - 1e-6)):
+                names.append(f"torque[{i}]")
+
+    def _impedance_tick(self, state: RobotState, reference: Reference, status: ControlStatus,
+                        t2: float) -> tuple[np.ndarray, ControlStatus]:
+        stiffness = reference.stiffness if reference.stiffness is not None else np.asarray(self.config.impedance.stiffness)
+        if np.any(np.asarray(stiffness) < 0):
+            return self._fallback(status, "negative stiffness", state.dq)
+        tau = self.impedance.compute(state, reference.pose, stiffness, reference.twist)
+        tau = tau + self._damp_comp * state.dq
+        status.task_errors["position"] = float(np.linalg.norm(reference.pose[:3, 3] - state.p))
+        status.stage_times["impedance"] = time.perf_counter() - t2
+        lim = self.torque_limit.tau_lim
+        if np.any(np.abs(tau) > lim):
+            status.active_limits.extend(f"torque[{i}]" for i in np.flatnonzero(np.abs(tau) > lim))
+            tau = np.clip(tau, -lim, lim)
+        return self._finish(tau, status)

@@ -1,0 +1,72 @@
+"""Contact-force estimation from joint torques: a generalised momentum observer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from scp_wbc.control.state import RobotState
+from scp_wbc.robot import RobotModel
+
+
+class MomentumObserver:
+    """External joint torque from the generalised momentum ``p = M dq`` (De Luca et al.).
+
+    ``r = K_o (p - p0 - integral(tau + C^T dq - g - D dq + r) dt)`` converges to the external joint
+    torque ``tau_ext`` with bandwidth ``K_o`` (1/s), using only the controller's own rigid-body
+    model (``D`` is the model's viscous joint damping, if enabled). The external force at the tool
+    is ``F = (J J^T + lambda^2 I)^-1 J r`` (damped pseudo-inverse of J^T; J the 3xn linear part if
+    ``force_only``, else the 6xn Jacobian giving [force; torque]) in world axes: the force the
+    environment applies on the tool.
+    """
+
+    def __init__(self, robot: RobotModel, gain: float = 60.0, pinv_damping: float = 1e-3,
+                 force_only: bool = True, model_joint_damping: bool = True) -> None:
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.n = robot.n
+        self.damping = robot.damping.copy() if model_joint_damping else np.zeros(self.n)
+        self.gain, self.pinv_damping, self.force_only = gain, pinv_damping, force_only
+        self.residual = np.zeros(self.n)
+        self.wrench = np.zeros(6)
+        self._integral = np.zeros(self.n)
+        self._p0: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Restart; the next :meth:`update` takes the momentum as p0."""
+        self._p0 = None
+        self._integral[:] = 0.0
+        self.residual[:] = 0.0
+        self.wrench[:] = 0.0
+
+    def update(self, state: RobotState, tau_measured: np.ndarray, dt: float) -> np.ndarray:
+        """Advance by ``dt`` s with the joint torque applied over the last period (N m); returns r (n,)."""
+        q, dq = state.q, state.dq
+        p = state.M @ dq
+        if self._p0 is None:
+            self._p0 = p.copy()
+            self._integral[:] = 0.0
+            self.residual[:] = 0.0
+        else:
+            C = pin.computeCoriolisMatrix(self.model, self.data, q, dq)
+            beta = state.g - C.T @ dq + self.damping * dq
+            self._integral += (tau_measured - beta + self.residual) * dt
+            self.residual = self.gain * (p - self._p0 - self._integral)
+        J = state.J[:3] if self.force_only else state.J
+        lam2 = self.pinv_damping**2
+        A = J @ J.T
+        A[np.diag_indices_from(A)] += lam2
+        F = np.linalg.solve(A, J @ self.residual)
+        self.wrench[: F.shape[0]] = F
+        if self.force_only:
+            self.wrench[3:] = 0.0
+        return self.residual
+
+    @property
+    def force(self) -> np.ndarray:
+        """(3,) estimated external force on the tool, world (N)."""
+        return self.wrench[:3]
+
+    def normal_force(self, normal: np.ndarray) -> float:
+        """Estimated normal contact force (N) along the surface normal ``normal`` (free side)."""
+        return float(self.wrench[:3] @ normal)

@@ -1,0 +1,44 @@
+"""Cartesian impedance law (the ACP baseline's low-level controller)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from scp_wbc.control.state import RobotState
+
+
+class CartesianImpedance:
+    """``tau = J^T (K e_v - D v) + h + N^T (k_ns (q_ns - q) - d_ns dq)``.
+
+    ``e_v = [p_v - p; log3(R_v R^T)]`` is the world error to the virtual target (m, rad),
+    ``K`` the per-axis stiffness (6,) given each tick, ``D = 2 zeta sqrt(K diag(Lambda))`` with
+    ``Lambda = (J M^-1 J^T)^-1`` the task-space inertia, and ``N^T = I - J^T Jbar^T`` the
+    dynamically consistent null-space projector (``Jbar = M^-1 J^T Lambda``). The caller clips the
+    result to the torque limits.
+    """
+
+    def __init__(self, q_nullspace: np.ndarray, damping_ratio: float = 1.0, nullspace_stiffness: float = 10.0,
+                 nullspace_damping: float | None = None) -> None:
+        self.q_nullspace = np.asarray(q_nullspace, float).copy()
+        self.damping_ratio = damping_ratio
+        self.k_ns = nullspace_stiffness
+        self.d_ns = 2.0 * np.sqrt(nullspace_stiffness) if nullspace_damping is None else nullspace_damping
+
+    def compute(self, state: RobotState, target: np.ndarray, stiffness: np.ndarray,
+                target_twist: np.ndarray | None = None) -> np.ndarray:
+        """Joint torque (n,) N m for the virtual target pose ``target`` (4, 4) world."""
+        J = state.J
+        e = np.empty(6)
+        e[:3] = target[:3, 3] - state.p
+        e[3:] = pin.log3(target[:3, :3] @ state.R.T)
+        Minv_JT = np.linalg.solve(state.M, J.T)
+        Lambda = np.linalg.inv(J @ Minv_JT + 1e-6 * np.eye(6))
+        K = np.asarray(stiffness, float)
+        D = 2.0 * self.damping_ratio * np.sqrt(K * np.maximum(np.diag(Lambda), 0.0))
+        v = state.twist if target_twist is None else state.twist - target_twist
+        F = K * e - D * v
+        tau_ns = self.k_ns * (self.q_nullspace - state.q) - self.d_ns * state.dq
+        Jbar = Minv_JT @ Lambda
+        tau_ns = tau_ns - J.T @ (Jbar.T @ tau_ns)
+        return J.T @ F + state.h + tau_ns

@@ -1,0 +1,8 @@
+"""Hard limits on the joint accelerations (each returns rows ``G qdd <= h``)."""
+
+from scp_wbc.control.limits.joint_position_limit import JointPositionLimit
+from scp_wbc.control.limits.joint_torque_limit import JointTorqueLimit
+from scp_wbc.control.limits.joint_velocity_limit import JointVelocityLimit
+from scp_wbc.control.limits.limit import Bounds, Limit
+
+__all__ = ["Limit", "Bounds", "JointPositionLimit", "JointVelocityLimit", "JointTorqueLimit"]

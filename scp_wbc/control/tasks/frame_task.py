@@ -1,0 +1,114 @@
+"""Tool pose tracking at the acceleration level."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from scp_wbc.control.config import critically_damped
+from scp_wbc.control.state import RobotState
+from scp_wbc.control.tasks.task import Task
+
+
+class FrameTask(Task):
+    """Track a tool pose, velocity and acceleration reference.
+
+    Error (world): ``e = [p - p_ref; log3(R R_ref^T)]`` (m, rad), then expressed in the task
+    frame ``F`` (world, or the surface frame with columns t1, t2, n): ``e_F = diag(F^T, F^T) e``.
+    QP objective (classical tool acceleration ``a = J qdd + dJ dq``)::
+
+        || W F^T (J qdd + dJ dq - (a_ref + Kd (v_ref - v) - Kp e)) ||^2
+
+    with per-row weights W = sqrt([w_t, w_t, w_n, w_o, w_o, w_o]) times the mask. When
+    ``normal_free`` is set (force control), the normal row's target becomes pure damping
+    ``-normal_damping * v_n`` and the surface frame is used for the position rows whatever ``frame`` says.
+    """
+
+    name = "frame"
+
+    def __init__(self, weight_tangential: float = 1.0, weight_normal: float = 1.0,
+                 weight_orientation: float = 0.5, kp_position: float = 400.0, kd_position: float | None = None,
+                 kp_orientation: float = 400.0, kd_orientation: float | None = None,
+                 frame: str = "world", mask: np.ndarray | list[bool] | None = None) -> None:
+        self.frame = frame
+        self.set_gains(weight_tangential, weight_normal, weight_orientation, kp_position, kd_position,
+                       kp_orientation, kd_orientation, mask)
+        self.pose_ref = np.eye(4)
+        self.twist_ref = np.zeros(6)
+        self.accel_ref = np.zeros(6)
+        self.surface_R: np.ndarray | None = None
+        self.normal_free = False
+        self.normal_damping = 30.0
+
+    def set_gains(self, weight_tangential: float, weight_normal: float, weight_orientation: float,
+                  kp_position: float, kd_position: float | None, kp_orientation: float,
+                  kd_orientation: float | None, mask=None) -> None:
+        mask = np.ones(6, bool) if mask is None else np.asarray(mask, bool)
+        self.mask = mask
+        self.weights = np.sqrt(np.array([weight_tangential, weight_tangential, weight_normal,
+                                         weight_orientation, weight_orientation, weight_orientation])) * mask
+        kdp = critically_damped(kp_position, kd_position)
+        kdo = critically_damped(kp_orientation, kd_orientation)
+        self.kp = np.array([kp_position] * 3 + [kp_orientation] * 3)
+        self.kd = np.array([kdp] * 3 + [kdo] * 3)
+
+    def set_target(self, pose: np.ndarray, twist: np.ndarray | None = None, accel: np.ndarray | None = None) -> None:
+        """Reference pose (4, 4) world, twist (6,) [v; w] world, classical acceleration (6,)."""
+        self.pose_ref = pose
+        self.twist_ref = np.zeros(6) if twist is None else twist
+        self.accel_ref = np.zeros(6) if accel is None else accel
+
+    def set_surface_rotation(self, R: np.ndarray | None) -> None:
+        """Surface frame (3, 3), columns (t1, t2, n), world; ``None`` when no surface is known."""
+        self.surface_R = R
+
+    def _frame(self) -> np.ndarray | None:
+        if self.surface_R is not None and (self.frame == "surface" or self.normal_free):
+            return self.surface_R
+        return None
+
+    def _world_error(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        Re = state.R @ self.pose_ref[:3, :3].T
+        e = np.empty(6)
+        e[:3] = state.p - self.pose_ref[:3, 3]
+        e[3:] = pin.log3(Re)
+        return e, Re
+
+    @staticmethod
+    def _rotate(F: np.ndarray | None, x: np.ndarray) -> np.ndarray:
+        if F is None:
+            return x
+        out = np.empty_like(x)
+        out[:3] = F.T @ x[:3]
+        out[3:] = F.T @ x[3:]
+        return out
+
+    def compute_error(self, state: RobotState) -> np.ndarray:
+        return self._rotate(self._frame(), self._world_error(state)[0])
+
+    def compute_jacobian(self, state: RobotState) -> np.ndarray:
+        e, Re = self._world_error(state)
+        Je = np.empty((6, state.n))
+        Je[:3] = state.J[:3]
+        Je[3:] = pin.Jlog3(Re) @ Re.T @ state.J[3:]
+        return self._rotate(self._frame(), Je)
+
+    def compute_qp_objective(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        e, _ = self._world_error(state)
+        F = self._frame()
+        a_des = self.accel_ref + self.kd * (self.twist_ref - state.twist) - self.kp * e
+        target = self._rotate(F, a_des - state.dJdq)
+        if self.normal_free and F is not None:
+            v_n = F[:, 2] @ state.twist[:3]
+            target[2] = -self.normal_damping * v_n - F[:, 2] @ state.dJdq[:3]
+        w = self.weights
+        A = self._rotate(F, state.J) * w[:, None]
+        return A, target * w
+
+    def position_error(self, state: RobotState) -> float:
+        """Tool position error norm (m)."""
+        return float(np.linalg.norm(state.p - self.pose_ref[:3, 3]))
+
+    def orientation_error(self, state: RobotState) -> float:
+        """Tool orientation error angle (rad)."""
+        return float(np.linalg.norm(pin.log3(state.R @ self.pose_ref[:3, :3].T)))

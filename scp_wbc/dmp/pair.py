@@ -1,0 +1,214 @@
+"""Synchronised pose DMP: AL-DMP (position) and Geo-DMP (orientation) on one phase.
+
+Phase coupling. Both systems are integrated on the same normalised phase ``sigma = s / L``
+(s: arc length of the position path, L its total), ``x = exp(-alpha_x sigma)``. The Geo-DMP's
+geodesic phase ``g / L_g`` of eq. (phase) is tied to it sample by sample: the demonstration's
+orientation q_n is learned at the phase value ``s_n / L`` of its own position sample, i.e. the
+geodesic phase is re-parameterised by arc length. Position and orientation therefore stay in
+spatial correspondence whatever the execution speed, and both share one timing law s(t)
+(``omega = eta * (ds/dt) / L``). A segment whose path is shorter than ``min_length`` cannot
+define an arc-length phase and raises :class:`DMPError`.
+
+Start from the current state. ``plan(start, profile)`` starts the position system at
+``y0 = p``, ``dy0 = L v / ds(0)`` and the orientation at ``q0 = q``, ``eta0 = L omega / ds(0)``,
+so with a profile whose ``ds(0)`` equals the current path speed ``|v|`` the reference's velocity
+and angular velocity at t = 0 equal the start state's (exactly for ``v``; for ``omega`` too).
+With ``ds(0) = 0`` (start at rest) the learned start slopes are used, and v = omega = 0.
+
+Segment hand-over (paper Fig. 3). A segment is planned over the whole intent horizon but
+executed only for its execution window ``[0, t_switch]`` (T_a policy steps). The next intents
+are mapped and the next segment fitted ``lead`` seconds before ``t_switch``, starting from the
+current plan's reference state at ``t_switch`` (:meth:`PoseTrajectory.state_at`), with the
+timing law starting at that state's path speed. At ``t_switch`` pose, velocity and angular
+velocity are continuous by construction; :func:`splice` optionally cross-fades old and new
+plans over ``blend`` seconds (quintic smoothstep, slerp for orientation) so that the
+acceleration is continuous as well.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scp_wbc import quaternion as Q
+from scp_wbc.dmp.arc_length import ArcLengthDMP, arc_length_grid, check_points, sample_in_time
+from scp_wbc.dmp.geodesic import GeodesicQuaternionDMP, sample_quat_in_time
+from scp_wbc.dmp.phase import DMPConfig, DMPError
+from scp_wbc.dmp.profile import PathSpeedProfile
+
+
+@dataclass
+class PoseState:
+    """Tool state in the world: position (3,) m, quat (4,) (w, x, y, z), velocity (3,) m/s,
+    angular velocity (3,) rad/s."""
+
+    position: np.ndarray
+    quat: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+
+    @property
+    def speed(self) -> float:
+        return float(np.linalg.norm(self.velocity))
+
+
+@dataclass
+class PoseTrajectory:
+    """A reference sampled at the controller rate: t (T,), position (T,3), quat (T,4),
+    velocity (T,3), angular_velocity (T,3), acceleration (T,3), angular_acceleration (T,3),
+    all world frame; ``saturated`` if the timing law ran past the DMP's ``max_phase``."""
+
+    t: np.ndarray
+    position: np.ndarray
+    quat: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+    acceleration: np.ndarray
+    angular_acceleration: np.ndarray
+    saturated: bool = False
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def twist(self) -> np.ndarray:
+        """(T, 6) [v; omega] world."""
+        return np.concatenate([self.velocity, self.angular_velocity], axis=1)
+
+    @property
+    def accel(self) -> np.ndarray:
+        """(T, 6) [a; alpha] world."""
+        return np.concatenate([self.acceleration, self.angular_acceleration], axis=1)
+
+    def pose(self, k: int) -> np.ndarray:
+        """4x4 world pose of sample k."""
+        T = np.eye(4)
+        T[:3, :3] = Q.quat_to_matrix(self.quat[k])
+        T[:3, 3] = self.position[k]
+        return T
+
+    def poses(self) -> np.ndarray:
+        """(T, 4, 4) world poses."""
+        T = np.tile(np.eye(4), (len(self.t), 1, 1))
+        T[:, :3, :3] = Q.quat_to_matrix(self.quat)
+        T[:, :3, 3] = self.position
+        return T
+
+    def index_at(self, t: float) -> int:
+        """Index of the last sample at or before time ``t``."""
+        return int(np.clip(np.searchsorted(self.t, t + 1e-12, side="right") - 1, 0, len(self.t) - 1))
+
+    def state_at(self, t: float) -> PoseState:
+        """Reference state at the sample nearest before ``t``."""
+        k = self.index_at(t)
+        return PoseState(self.position[k].copy(), self.quat[k].copy(), self.velocity[k].copy(),
+                         self.angular_velocity[k].copy())
+
+    def slice(self, t0: float, t1: float) -> "PoseTrajectory":
+        """Samples with ``t0 <= t <= t1``."""
+        m = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
+        return PoseTrajectory(self.t[m], self.position[m], self.quat[m], self.velocity[m],
+                              self.angular_velocity[m], self.acceleration[m], self.angular_acceleration[m],
+                              self.saturated)
+
+
+class PoseDMP:
+    """AL-DMP + Geo-DMP on one arc-length phase (see the module docstring)."""
+
+    def __init__(self, config: DMPConfig | None = None, min_length: float = 1e-4):
+        self.config = config or DMPConfig()
+        self.config.validate("DMPConfig")
+        self.position = ArcLengthDMP(self.config)
+        self.orientation = GeodesicQuaternionDMP(self.config)
+        self.min_length = float(min_length)
+
+    @property
+    def length(self) -> float:
+        """Arc length L (m) of the learned path."""
+        return self.position.length
+
+    def fit(self, positions: np.ndarray, quats: np.ndarray) -> "PoseDMP":
+        """Learn from a segment of N >= 2 poses: positions (N, 3) world m, quats (N, 4) (normalised)."""
+        p = check_points(positions, "positions")
+        q = np.asarray(quats, float)
+        if q.shape != (len(p), 4):
+            raise DMPError(f"quats: expected shape ({len(p)}, 4) matching the positions, got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise DMPError("quats: contains NaN or inf")
+        try:
+            qn = Q.make_continuous(Q.normalize(q))
+        except Q.QuaternionError as exc:
+            raise DMPError(f"quats: {exc}") from exc
+        n = self.config.n_steps
+        # orientation as rotation vectors relative to the first sample, splined with the
+        # positions over the same chord parameter and read at the same arc-length grid points
+        rel = Q.quat_to_rotvec(Q.mul(qn, Q.conj(qn[0])))
+        L, y, dy, ddy, r = arc_length_grid(p, n, self.min_length, extra=rel)
+        self.position.fit_grid(L, y, dy, ddy)
+        qg = Q.mul(Q.quat_from_rotvec(r), qn[0])
+        self.orientation.fit_grid(qg, float(np.sum(Q.distance(qg[:-1], qg[1:]))))
+        return self
+
+    def plan(self, profile: PathSpeedProfile, start: PoseState | None = None) -> PoseTrajectory:
+        """Roll out both systems on one phase and sample them with ``profile`` (s in m along the path).
+
+        ``start``: the robot's current state (default: the demonstration's first pose at rest or
+        at the profile's start speed along the learned tangent).
+        """
+        if self.position.weights is None:
+            raise DMPError("PoseDMP: fit() must be called before plan()")
+        L = self.length
+        ds0 = float(profile.ds[0])
+        y0 = dy0 = q0 = eta0 = None
+        if start is not None:
+            y0 = np.asarray(start.position, float)
+            q0 = Q.normalize(start.quat)
+            if ds0 > 1e-9:
+                dy0 = L * np.asarray(start.velocity, float) / ds0
+                eta0 = L * np.asarray(start.angular_velocity, float) / ds0
+        sigma_max = float(profile.s[-1]) / L
+        ppath = self.position.rollout_phase(sigma_max, y0, dy0)
+        qpath = self.orientation.rollout_phase(sigma_max, q0, eta0)
+        pos, vel, acc = sample_in_time(ppath, profile)
+        quat, omega, alpha = sample_quat_in_time(qpath, profile.s / L, profile.ds / L, profile.dds / L)
+        return PoseTrajectory(profile.t.copy(), pos, Q.make_continuous(quat), vel, omega, acc, alpha,
+                              ppath.saturated)
+
+
+def splice(old: PoseTrajectory, new: PoseTrajectory, t_switch: float, blend: float = 0.0) -> PoseTrajectory:
+    """Hand over from ``old`` to ``new`` at ``t_switch`` (old's time axis; ``new.t`` starts at 0).
+
+    Returns old up to ``t_switch`` followed by new shifted by ``t_switch``. With ``blend`` > 0 the
+    first ``blend`` seconds of new are cross-faded with the continuation of old (which must
+    cover them) by a quintic smoothstep ``w`` (slerp for orientation; velocities and
+    accelerations are blended with the derivative terms of ``w``).
+    """
+    k0 = old.index_at(t_switch)
+    head = old.slice(old.t[0], old.t[k0] - 1e-9)
+    t_new = new.t + old.t[k0]
+    pos, quat = new.position.copy(), new.quat.copy()
+    vel, omg = new.velocity.copy(), new.angular_velocity.copy()
+    acc, alp = new.acceleration.copy(), new.angular_acceleration.copy()
+    if blend > 0:
+        m = new.t <= blend + 1e-12
+        idx = k0 + np.arange(int(m.sum()))
+        if idx[-1] >= len(old.t):
+            raise DMPError("splice: the old trajectory does not cover the blend window")
+        x = new.t[m] / blend
+        w = (x**3 * (10 - 15 * x + 6 * x**2))[:, None]
+        dw = (30 * x**2 * (1 - x) ** 2 / blend)[:, None]
+        ddw = (60 * x * (1 - 3 * x + 2 * x**2) / blend**2)[:, None]
+        dp = new.position[m] - old.position[idx]
+        dv = new.velocity[m] - old.velocity[idx]
+        pos[m] = old.position[idx] + w * dp
+        vel[m] = old.velocity[idx] + w * dv + dw * dp
+        acc[m] = old.acceleration[idx] + w * (new.acceleration[m] - old.acceleration[idx]) + 2 * dw * dv + ddw * dp
+        quat[m] = Q.slerp(old.quat[idx], new.quat[m], w[:, 0])
+        omg[m] = old.angular_velocity[idx] + w * (new.angular_velocity[m] - old.angular_velocity[idx])
+        alp[m] = old.angular_acceleration[idx] + w * (new.angular_acceleration[m] - old.angular_acceleration[idx])
+    return PoseTrajectory(
+        np.concatenate([head.t, t_new]), np.concatenate([head.position, pos]),
+        Q.make_continuous(np.concatenate([head.quat, quat])), np.concatenate([head.velocity, vel]),
+        np.concatenate([head.angular_velocity, omg]), np.concatenate([head.acceleration, acc]),
+        np.concatenate([head.angular_acceleration, alp]), old.saturated or new.saturated)

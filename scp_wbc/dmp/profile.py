@@ -1,0 +1,63 @@
+"""Path-speed profiles: the timing law s(t) that samples a geometric-phase DMP in time."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scp_wbc.dmp.phase import DMPError
+
+
+@dataclass
+class PathSpeedProfile:
+    """Timing law on a path: times ``t`` (T,) s, path length ``s`` (T,) (m for positions),
+    speed ``ds`` (T,) and acceleration ``dds`` (T,) along the path. ``s`` must not decrease."""
+
+    t: np.ndarray
+    s: np.ndarray
+    ds: np.ndarray
+    dds: np.ndarray
+
+    def __post_init__(self) -> None:
+        arrs = [np.asarray(a, float) for a in (self.t, self.s, self.ds, self.dds)]
+        n = len(arrs[0])
+        if n == 0 or any(a.shape != (n,) for a in arrs):
+            raise DMPError("speed profile: t, s, ds, dds must be 1-D arrays of one non-zero length")
+        if not all(np.all(np.isfinite(a)) for a in arrs):
+            raise DMPError("speed profile contains NaN or inf")
+        if np.any(arrs[2] < 0) or np.any(np.diff(arrs[1]) < -1e-12):
+            raise DMPError("speed profile: the path speed must be non-negative (s non-decreasing)")
+        self.t, self.s, self.ds, self.dds = arrs
+
+    @classmethod
+    def constant(cls, speed: float, duration: float, rate: float = 1000.0, start_speed: float | None = None,
+                 blend_time: float = 0.1, s0: float = 0.0) -> "PathSpeedProfile":
+        """Cruise at ``speed`` (>= 0) for ``duration`` s sampled at ``rate`` Hz (both ends included).
+
+        With ``start_speed`` the speed moves from it to ``speed`` over ``blend_time`` s by a
+        quintic smoothstep (continuous speed and acceleration), so a segment can start at the
+        robot's current path speed.
+        """
+        if speed < 0 or duration <= 0 or rate <= 0:
+            raise DMPError(f"speed profile: need speed >= 0, duration > 0, rate > 0 (got {speed}, {duration}, {rate})")
+        n = int(round(duration * rate)) + 1
+        t = np.arange(n) / rate
+        v0 = speed if start_speed is None else float(start_speed)
+        if v0 < 0:
+            raise DMPError(f"speed profile: start_speed must be >= 0, got {v0}")
+        tau = max(float(blend_time), 1e-9)
+        x = np.clip(t / tau, 0.0, 1.0)
+        phi = x**3 * (10 - 15 * x + 6 * x**2)
+        dphi = np.where(t < tau, 30 * x**2 * (1 - x) ** 2 / tau, 0.0)
+        iphi = tau * (x**6 - 3 * x**5 + 2.5 * x**4) + np.maximum(t - tau, 0.0)
+        ds = v0 + (speed - v0) * phi
+        s = s0 + v0 * t + (speed - v0) * iphi
+        dds = (speed - v0) * dphi
+        return cls(t, s, ds, dds)
+
+    def scaled(self, factor: float) -> "PathSpeedProfile":
+        """The same path sampled ``factor`` times faster (time axis divided by ``factor``)."""
+        if factor <= 0:
+            raise DMPError(f"speed profile: scale factor must be > 0, got {factor}")
+        return PathSpeedProfile(self.t / factor, self.s.copy(), self.ds * factor, self.dds * factor**2)

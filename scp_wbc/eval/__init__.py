@@ -1,0 +1,1 @@
+"""Evaluation: run logs, the paper's metrics (Succ, AWT, SAE, acceleration, curvature), trials."""

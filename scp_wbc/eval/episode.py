@@ -1,0 +1,117 @@
+"""One closed-loop trial from names: load task, robot, checkpoint and prior, build the method, run.
+
+This is what ``scp-wbc run`` / ``demo`` / the evaluation of the learned methods call:
+:func:`run_trial` returns the :class:`~scp_wbc.eval.log.RunLog` every metric reads (plus the
+raw :class:`~scp_wbc.eval.runner.EpisodeResult`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scp_wbc.eval.runner import ClosedLoop, Disturbances, EpisodeResult, LoopConfig, to_run_log
+from scp_wbc.methods.registry import LEARNED, make_method
+
+
+class MissingCheckpointError(FileNotFoundError):
+    """No policy checkpoint fits the asked task and robot; the message names the commands that make one."""
+
+
+def default_checkpoint(task: str, robot: str) -> Path:
+    """``checkpoints/<task>-<robot>.pt`` in the project."""
+    from scp_wbc.paths import checkpoints_dir
+
+    return checkpoints_dir() / f"{Path(task).stem}-{Path(robot).stem}.pt"
+
+
+def make_commands(task: str, robot: str) -> str:
+    """The two commands that produce the default checkpoint for (task, robot)."""
+    t, r = Path(task).stem, Path(robot).stem
+    return (f"scp-wbc demos --task {task} --robot {robot} --out data/{t}-{r}.zarr && "
+            f"scp-wbc train --data data/{t}-{r}.zarr --out checkpoints/{t}-{r}.pt")
+
+
+def resolve_checkpoint(task: str, robot: str, checkpoint: str | Path | None) -> Path:
+    """The checkpoint to use: the given path, else the committed default; raises with the fix."""
+    path = Path(checkpoint) if checkpoint else default_checkpoint(task, robot)
+    if not path.is_file():
+        where = f"{path}" if checkpoint else f"{path} (the default for task {Path(task).stem}, robot {Path(robot).stem})"
+        raise MissingCheckpointError(f"no policy checkpoint at {where}; make one with: {make_commands(task, robot)}")
+    return path
+
+
+@dataclass
+class TrialSetup:
+    """Everything loaded once for many trials of one (task, robot, method)."""
+
+    task: Any
+    robot: Any
+    method_name: str
+    policy: Any = None
+    prior: Any = None
+    checkpoint: Path | None = None
+
+
+def load_setup(task: str, robot: str, method: str, *, checkpoint: str | Path | None = None,
+               demos: str | Path | None = None, ee_frame: str | None = None) -> TrialSetup:
+    """Load task, robot, policy (learned methods) and the demonstration prior (SCP)."""
+    import torch
+
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.task import load_task
+
+    make_method(method)  # validates the name early
+    task_cfg = load_task(task)
+    robot_model = load_robot(robot, ee_frame=ee_frame)
+    setup = TrialSetup(task=task_cfg, robot=robot_model, method_name=method)
+    if method in LEARNED:
+        from scp_wbc.policy.checkpoint import load_policy
+
+        setup.checkpoint = resolve_checkpoint(task, robot, checkpoint)
+        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        setup.policy = load_policy(setup.checkpoint)
+        if method == "scp":
+            from scp_wbc.methods.demo_prior import prior_for_checkpoint
+
+            setup.prior = prior_for_checkpoint(setup.checkpoint, demos)
+    return setup
+
+
+def method_kwargs(setup: TrialSetup) -> dict[str, Any]:
+    kw: dict[str, Any] = {}
+    if setup.method_name == "scp":
+        kw["prior"] = setup.prior
+    return kw
+
+
+def run_trial(setup: TrialSetup, *, seed: int = 0, stain_seed: int | None = None, layout: Any = None,
+              loop: LoopConfig | None = None, disturbances: Disturbances | None = None, viewer: Any = None,
+              extra_meta: dict[str, Any] | None = None) -> tuple[Any, EpisodeResult]:
+    """Play one trial; the stain layout is ``layout`` (a list of StainShape) or drawn from ``stain_seed``."""
+    from scp_wbc.sim.stains import StainField
+
+    task = setup.task
+    if layout is not None:
+        stains = StainField(layout, task.surface.size, task.stains.cell_size)
+    else:
+        rng = np.random.default_rng(seed if stain_seed is None else stain_seed)
+        stains = StainField.from_spec(task.stains, task.surface.size, rng)
+    method = make_method(setup.method_name, **method_kwargs(setup))
+    cl = ClosedLoop(task, setup.robot, method, setup.policy, loop=loop, disturbances=disturbances, viewer=viewer)
+    result = cl.run(stains, seed=seed)
+    meta = {"checkpoint": str(setup.checkpoint) if setup.checkpoint else None,
+            "layout": _layout_json(stains), **(extra_meta or {})}
+    return to_run_log(result, meta), result
+
+
+def _layout_json(stains: Any) -> Any:
+    try:
+        from scp_wbc.sim.stains import layout_to_json
+
+        return layout_to_json(stains.shapes)
+    except Exception:  # noqa: BLE001 - layout is informative only
+        return None

@@ -1,0 +1,1 @@
+"""Scripted operator that plays the human teleoperator: stroke planning, references, episodes."""

@@ -1,0 +1,272 @@
+"""SCP: intents -> similarity mapping on the demonstrations' surface model -> AL-DMP + Geo-DMP.
+
+Per inference (paper Sections II-A, III):
+
+1. The intents after the take-over time are mapped on the surface model S fitted from the
+   demonstrations' contact poses (:class:`scp_wbc.mapping.SimilarityMapper`, eq. joint_loss;
+   closest-point projection when the mapper is not available). Intents farther than
+   ``free_distance[1]`` from S are approach / lift-off poses and keep their height along the
+   normal; between ``free_distance[0]`` and ``free_distance[1]`` the height is blended in
+   smoothly; closer ones lie on S.
+2. Orientation (``orientation``): ``"aligned"`` (default) puts the tool axis on the model's
+   inward normal tilted by the task's nominal blade angle (sign and rotation about the normal
+   from the intent), ``"prior"`` takes the orientation prior of eq. (weighted_orientation)
+   (the Karcher mean of the neighbouring demonstration orientations), ``"intent"`` keeps the
+   policy's. The prior averages demonstrations whose yaw and blade-lean sign follow the
+   stroke direction, so on the squeegee task it cancels the lean; ``aligned`` keeps both the
+   surface constraint and the intent's free rotation.
+3. A PoseDMP learned from the mapped poses starts from the running reference state
+   (:mod:`scp_wbc.methods.primitive`).
+4. References carry the model's contact frame (point, normal) and the force reference (the
+   median normal force of the demonstrations) where the reference lies on S: the controller
+   aligns the tool with the normal and regulates the force there.
+
+Re-registration (robustness to a moved surface): with ``reregister`` on, the contact points
+the tool actually touched (estimated from the tool pose while the estimated normal force is
+above 1 N) re-fit a rigid correction of S, an offset along the normal plus a small tilt, by
+least squares on their signed distances to S (:class:`SurfaceCorrection`); the correction
+is applied to every later segment.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from scp_wbc import quaternion as qt
+from scp_wbc.methods.base import Intents, Method, MethodError, RobotState, Segment
+from scp_wbc.methods.primitive import PrimitiveConfig, dmp_segment
+
+
+@dataclass
+class SCPConfig:
+    """SCP execution settings (see the module docstring)."""
+
+    orientation: Literal["aligned", "prior", "intent"] = "aligned"
+    free_distance: tuple[float, float] = (0.008, 0.02)  # m
+    mapper: dict[str, Any] = field(default_factory=dict)  # SimilarityMapper options
+    use_mapper: bool = True
+    force_ref: float | None = None  # N; None: from the demonstrations
+    reregister: bool = True
+    reregister_min_points: int = 30
+    max_correction: float = 0.03  # m, largest offset accepted from re-registration
+    primitive: PrimitiveConfig = field(default_factory=PrimitiveConfig)
+
+
+class SurfaceCorrection:
+    """Small rigid correction of the surface model from touched points.
+
+    Fits ``d(u, v) ~ a + b x + c y`` (m) to the signed distances of the touched points from S,
+    where (x, y) are the points' tangent-plane coordinates (m) in the model frame; ridge on
+    (b, c) so that a single stroke (points on a line) only fixes the slope along it. The
+    corrected surface point is ``P + (a + b x + c y) n`` and the normal is tilted by the
+    slopes: ``n' ~ n - b e_x - c e_y`` (normalised).
+    """
+
+    def __init__(self, ridge: float = 1e-3) -> None:
+        self.ridge = ridge
+        self.coef = np.zeros(3)
+        self.n_points = 0
+
+    def fit(self, model: Any, points: np.ndarray) -> None:
+        pr = model.project(points)
+        d = np.asarray(pr.distance, float)
+        xy = self._xy(model, points)
+        A = np.column_stack([np.ones(len(d)), xy])
+        reg = np.diag([1e-9, self.ridge * len(d), self.ridge * len(d)])
+        self.coef = np.linalg.solve(A.T @ A + reg, A.T @ d)
+        self.n_points = len(d)
+
+    @staticmethod
+    def _xy(model: Any, p: np.ndarray) -> np.ndarray:
+        fr = model.frame
+        rel = np.asarray(p, float) - fr.origin
+        return np.stack([rel @ fr.axes[:, 0], rel @ fr.axes[:, 1]], axis=-1)
+
+    def apply(self, model: Any, points: np.ndarray, normals: np.ndarray, raw: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        a, b, c = self.coef
+        if not np.any(self.coef):
+            return points, normals
+        xy = self._xy(model, raw)
+        off = a + b * xy[:, 0] + c * xy[:, 1]
+        fr = model.frame
+        n2 = normals - b * fr.axes[:, 0][None] - c * fr.axes[:, 1][None]
+        n2 /= np.linalg.norm(n2, axis=1, keepdims=True)
+        return points + off[:, None] * normals, n2
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (10 - 15 * x + 6 * x * x)
+
+
+def aligned_quats(q_intent: np.ndarray, normals: np.ndarray, tilt: float) -> np.ndarray:
+    """Tool orientations with z on ``-n`` tilted by ``|tilt|`` about the tool x axis.
+
+    Keeps the intent's rotation about the normal (its x axis projected on the tangent plane)
+    and the sign of its lean about tool x.
+    """
+    R = qt.quat_to_matrix(q_intent)
+    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    x = R[:, :, 0] - n * np.sum(R[:, :, 0] * n, axis=1, keepdims=True)
+    bad = np.linalg.norm(x, axis=1) < 1e-6
+    if np.any(bad):
+        alt = np.cross(n[bad], np.array([0.0, 1.0, 0.0]))
+        x[bad] = alt
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    z0 = -n
+    y0 = np.cross(z0, x)
+    R0 = np.stack([x, y0, z0], axis=2)  # columns x, y, z
+    if tilt:
+        # sign of the intent's lean about its x axis, measured against -n
+        m = np.einsum("kji,kj->ki", R, -n)  # -n in the intent's tool frame
+        alpha = np.arctan2(m[:, 1], m[:, 2])
+        sgn = np.where(alpha >= 0, 1.0, -1.0)
+        a = sgn * abs(tilt)
+        c, s = np.cos(a), np.sin(a)
+        Rx = np.zeros((len(a), 3, 3))
+        Rx[:, 0, 0] = 1.0
+        Rx[:, 1, 1], Rx[:, 1, 2], Rx[:, 2, 1], Rx[:, 2, 2] = c, -s, s, c
+        R0 = R0 @ Rx
+    return qt.make_continuous(qt.quat_from_matrix(R0))
+
+
+class SCPMethod(Method):
+    """Surface Constraint Policy execution (see the module docstring)."""
+
+    name = "scp"
+
+    def __init__(self, prior: Any = None, dt: float = 1e-3, config: SCPConfig | None = None,
+                 tilt: float | None = None) -> None:
+        super().__init__(dt)
+        if prior is None:
+            raise MethodError("scp needs the demonstrations' surface model (a DemoPrior)")
+        self.prior = prior
+        self.surface = prior.surface
+        self.config = config or SCPConfig()
+        self.force_ref = float(self.config.force_ref if self.config.force_ref is not None else prior.force_ref)
+        self._tilt = tilt
+        self._mapper: Any = None
+        self._prev_uv: np.ndarray | None = None
+        self.correction = SurfaceCorrection()
+        self._n_reg = 0
+        if self.config.use_mapper:
+            try:
+                from scp_wbc.mapping import SimilarityMapper
+            except ImportError:
+                self._mapper = None
+            else:
+                self._mapper = _make_mapper(SimilarityMapper, self.surface, self.config.mapper)
+
+    def attach(self, loop: Any, stains: Any, seed: int) -> None:
+        """Reads the task's nominal blade angle (the tool's spec, not the world)."""
+        if self._tilt is None:
+            tool = getattr(loop.task, "tool", None)
+            ang = float(getattr(loop.task.contact, "nominal_angle_deg", 0.0) or 0.0)
+            self._tilt = np.radians(ang) if getattr(tool, "type", "") == "squeegee" else 0.0
+
+    def reset(self, obs0: Any, robot_state: RobotState, t: float = 0.0) -> None:
+        super().reset(obs0, robot_state, t)
+        self._prev_uv = None
+        self.correction = SurfaceCorrection()
+        self._n_reg = 0
+
+    # ------------------------------------------------------------------ mapping
+    def map_intents(self, positions: np.ndarray, quats: np.ndarray) -> dict[str, np.ndarray]:
+        """Intents (N,3)/(N,4) -> mapped positions, quats, normals, contact weight (1 on S)."""
+        cfg = self.config
+        model = self.surface
+        proj = model.project(positions)
+        d = np.asarray(proj.distance, float)
+        on_surface = None
+        mapped = None
+        if self._mapper is not None:
+            mapped = _run_mapper(self._mapper, positions, quats, self._prev_uv)
+        if mapped is not None:
+            P, N, uv = mapped["positions"], mapped["normals"], mapped.get("uv")
+        else:
+            P, N, uv = np.asarray(proj.point, float), np.asarray(proj.normal, float), proj.uv
+        self._prev_uv = None if uv is None else np.asarray(uv)
+        P, N = self.correction.apply(model, P, N, positions)
+        d0, d1 = cfg.free_distance
+        w_free = _smoothstep((d - d0) / max(d1 - d0, 1e-9))
+        pos = P + (w_free * np.maximum(d, 0.0))[:, None] * N
+        if cfg.orientation == "aligned":
+            q = aligned_quats(quats, N, self._tilt or 0.0)
+        elif cfg.orientation == "prior":
+            q = model.orientation(P) if model.has_orientations else quats
+        else:
+            q = quats
+        on_surface = 1.0 - w_free
+        return {"positions": pos, "quats": qt.make_continuous(qt.normalize(q)), "normals": N,
+                "contact": on_surface, "distance": d}
+
+    def _maybe_reregister(self, robot_state: RobotState) -> None:
+        cfg = self.config
+        pts = robot_state.contact_points
+        if not cfg.reregister or pts is None or len(pts) < cfg.reregister_min_points:
+            return
+        if len(pts) < self._n_reg + 10:
+            return
+        corr = SurfaceCorrection(self.correction.ridge)
+        corr.fit(self.surface, np.asarray(pts, float))
+        if abs(corr.coef[0]) <= cfg.max_correction:
+            self.correction = corr
+            self._n_reg = len(pts)
+
+    # ------------------------------------------------------------------ planning
+    def plan(self, intents: Intents, robot_state: RobotState, t: float) -> Segment:
+        t0 = time.perf_counter()
+        self._maybe_reregister(robot_state)
+        keep = intents.times > t + 1e-3
+        if keep.sum() < 2:
+            keep[-2:] = True
+        m = self.map_intents(intents.positions[keep], intents.quats[keep])
+        t1 = time.perf_counter()
+        start = self.reference_state(t)
+        seg = dmp_segment(intents.times[keep], m["positions"], m["quats"], t, start, self.dt, self.config.primitive)
+        t2 = time.perf_counter()
+        # contact frame and force along the reference (sampled every 10 ms, held between)
+        ts = seg.t0 + self.dt * np.arange(len(seg))
+        w = np.interp(ts, intents.times[keep], m["contact"], left=m["contact"][0], right=m["contact"][-1])
+        sub = np.arange(0, len(seg), 10)
+        pr = self.surface.project(seg.positions[sub])
+        Pn, Nn = self.correction.apply(self.surface, np.asarray(pr.point, float), np.asarray(pr.normal, float),
+                                       seg.positions[sub])
+        idx = np.minimum(np.arange(len(seg)) // 10, len(sub) - 1)
+        seg.normals = Nn[idx]
+        seg.contact = w > 0.5
+        seg.force = np.where(seg.contact, self.force_ref, np.nan)
+        seg.intents = intents
+        seg.mapped_positions = m["positions"]
+        seg.info["timing"] = {"mapping": t1 - t0, "dmp_fit": t2 - t1, "contact_frame": time.perf_counter() - t2}
+        seg.info["correction"] = self.correction.coef.tolist()
+        return self.queue(seg)
+
+
+def _make_mapper(cls: Any, surface: Any, options: dict[str, Any]) -> Any:
+    try:
+        return cls(surface, **options) if options else cls(surface)
+    except TypeError:
+        return None
+
+
+def _run_mapper(mapper: Any, positions: np.ndarray, quats: np.ndarray, prev_uv: np.ndarray | None
+                ) -> dict[str, np.ndarray] | None:
+    """Call the SimilarityMapper; returns positions/normals/uv or None if it cannot run."""
+    try:
+        res = mapper.map(positions, quats)
+    except (TypeError, ValueError):
+        return None
+    get = (lambda k: res.get(k)) if isinstance(res, dict) else (lambda k: getattr(res, k, None))
+    P = get("positions")
+    if P is None:
+        P = get("points")
+    N = get("normals")
+    if P is None or N is None:
+        return None
+    return {"positions": np.asarray(P, float), "normals": np.asarray(N, float), "uv": get("uv")}

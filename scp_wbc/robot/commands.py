@@ -1,0 +1,147 @@
+"""``scp-wbc robots [check ROBOT]`` and ``scp-wbc tasks [check TASK]``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from scp_wbc.config import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "robots", help="list robots, or check a robot config",
+        description="Without arguments: list robots/*.yaml. 'robots check ROBOT' loads a robot (name, YAML "
+                    "or URDF with --ee-frame) and checks frames, limits, Pinocchio-vs-MuJoCo kinematics, "
+                    "mass and gravity torques, and whether the task surfaces are reachable. Exit 1 if a "
+                    "check FAILs, 2 on bad input.")
+    p.set_defaults(func=_list_robots)
+    rsub = p.add_subparsers(dest="robots_command", metavar="ACTION")
+    c = rsub.add_parser("check", help="validate a robot config (PASS/FAIL report)",
+                        description="Validate a robot: name in robots/, a robot YAML, or a URDF (+ --ee-frame).")
+    c.add_argument("robot", help="robot name, robot YAML path or URDF path")
+    c.add_argument("--ee-frame", default=None, help="flange frame (required for a bare URDF)")
+    c.add_argument("--samples", type=_positive_int, default=20, help="random configurations compared (default 20)")
+    c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    c.add_argument("--no-tasks", action="store_true", help="skip the reachability of tasks/*.yaml")
+    c.set_defaults(func=_check_robot)
+
+    t = sub.add_parser(
+        "tasks", help="list tasks, or check a task file",
+        description="Without arguments: list tasks/*.yaml. 'tasks check TASK' loads a task file strictly, "
+                    "builds its surface and checks by IK that the robot (--robot) reaches its approach pose "
+                    "and the surface region with the task's tool. Exit 1 if a check FAILs, 2 on bad input.")
+    t.set_defaults(func=_list_tasks)
+    tsub = t.add_subparsers(dest="tasks_command", metavar="ACTION")
+    tc = tsub.add_parser("check", help="validate a task file and its reachability",
+                         description="Validate a task: name in tasks/ or a task YAML path.")
+    tc.add_argument("task", help="task name or task YAML path")
+    tc.add_argument("--robot", default="iiwa14", help="robot name, YAML or URDF (default iiwa14)")
+    tc.add_argument("--ee-frame", default=None, help="flange frame (for a bare URDF robot)")
+    tc.add_argument("--grid", type=_positive_int, default=3, help="surface points per side checked (default 3)")
+    tc.add_argument("--margin", type=float, default=0.05, help="distance from the surface border, m (default 0.05)")
+    tc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    tc.set_defaults(func=_check_task)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _description(path: Path) -> str:
+    from scp_wbc.config import load_yaml
+
+    try:
+        data = load_yaml(path)
+    except (ConfigError, OSError) as exc:
+        return f"(unreadable: {exc})"
+    text = str(data.get("description", "") or "").strip()
+    return text.splitlines()[0] if text else ""
+
+
+def _list(folder: Path, kind: str) -> int:
+    files = sorted(folder.glob("*.yaml"))
+    if not files:
+        print(f"no {kind} files in {folder}")
+        return 0
+    width = max(len(f.stem) for f in files)
+    for f in files:
+        print(f"{f.stem:<{width}}  {_description(f)}")
+    return 0
+
+
+def _list_robots(args: argparse.Namespace) -> int:
+    from scp_wbc.paths import robots_dir
+
+    return _list(robots_dir(), "robot")
+
+
+def _list_tasks(args: argparse.Namespace) -> int:
+    from scp_wbc.paths import tasks_dir
+
+    return _list(tasks_dir(), "task")
+
+
+def _load_tasks() -> list:
+    """All tasks/*.yaml that load (skipping nothing silently: a broken one raises)."""
+    try:
+        from scp_wbc.sim.task import load_task
+    except ModuleNotFoundError:
+        return []
+    from scp_wbc.paths import tasks_dir
+
+    return [load_task(f) for f in sorted(tasks_dir().glob("*.yaml"))]
+
+
+def _report(title: str, lines) -> int:
+    print(title)
+    for line in lines:
+        print(f"  {line}")
+    failed = [line for line in lines if line.failed]
+    warned = [line for line in lines if line.status == "WARN"]
+    verdict = "FAIL" if failed else "PASS"
+    extra = f", {len(warned)} warning(s)" if warned else ""
+    print(f"{verdict}: {len(lines) - len(failed)}/{len(lines)} checks passed{extra}")
+    return 1 if failed else 0
+
+
+def _check_robot(args: argparse.Namespace) -> int:
+    from scp_wbc.robot import load_robot
+    from scp_wbc.robot.check import check_robot
+
+    robot = load_robot(args.robot, ee_frame=args.ee_frame)
+    tasks = [] if args.no_tasks else _load_tasks()
+    lines = check_robot(robot, n_samples=args.samples, seed=args.seed, tasks=tasks)
+    return _report(f"robot '{robot.name}' ({robot.n} joints, URDF {robot.urdf_path})", lines)
+
+
+def _check_task(args: argparse.Namespace) -> int:
+    try:
+        from scp_wbc.sim.task import load_task
+    except ModuleNotFoundError as exc:  # pragma: no cover - the task module ships with the package
+        raise ConfigError(f"task files cannot be read here: {exc}") from exc
+    from scp_wbc.robot import load_robot
+    from scp_wbc.robot.check import CheckLine, check_reachability
+
+    task = load_task(args.task)
+    robot = load_robot(args.robot, ee_frame=args.ee_frame)
+    lines = [CheckLine("load", True, f"{task.source}: surface {task.surface.type}, tool {task.tool.type}")]
+    try:
+        surface = task.make_surface(robot.base_pose)
+        a, b = surface.size
+        lo, hi = surface.height_range()
+        lines.append(CheckLine("surface", True, f"{a:.2f} x {b:.2f} m, heights {lo * 100:.1f} to {hi * 100:.1f} cm, "
+                                                f"centre at {[round(float(v), 3) for v in surface.point(0.0, 0.0)]} m"))
+    except (ValueError, RuntimeError) as exc:
+        lines.append(CheckLine("surface", False, str(exc)))
+        return _report(f"task '{task.name}'", lines)
+    if args.margin < 0 or 2 * args.margin >= min(a, b):
+        raise ConfigError(f"--margin must be >= 0 and leave part of the {a:.2f} x {b:.2f} m surface, got {args.margin}")
+    lines.append(check_reachability(robot, task, grid=args.grid, margin=args.margin, seed=args.seed))
+    return _report(f"task '{task.name}' with robot '{robot.name}'", lines)

@@ -1,0 +1,46 @@
+# Free-form surface wiping: smooth bumps and saddle-like regions, several cm of relief over
+# ~0.45 m, wiped with a sponge. Surface pose is relative to the robot base.
+name: freeform
+description: Wipe stains off a smooth free-form surface (bumps and saddles) with a sponge.
+surface:
+  type: bumps
+  size: [0.38, 0.45]
+  pose: {xyz: [0.52, 0.0, 0.12], rpy_deg: [0.0, 0.0, 0.0]}
+  params:
+    saddle: 0.15                # 1/m: h += saddle * (x^2 - y^2)
+    bumps:
+      - {center: [-0.08, -0.10], height: 0.040, sigma: [0.07, 0.06]}
+      - {center: [0.08, 0.10], height: 0.035, sigma: [0.06, 0.08]}
+      - {center: [0.09, -0.12], height: -0.020, sigma: [0.06, 0.06]}
+      - {center: [-0.10, 0.12], height: 0.020, sigma: [0.05, 0.05]}
+tool:
+  type: sponge
+  mass: 0.25
+  handle_length: 0.06
+  friction: 0.35
+  sponge:
+    size: [0.08, 0.06]
+    thickness: 0.035
+    stiffness: 2000.0
+    damping: 12.0
+    travel: 0.025
+contact:
+  force_ref: 10.0
+  force_band: [4.0, 25.0]
+  over_force: 45.0
+  angle_tol_deg: 15.0
+stains:
+  count: [1, 3]
+  kinds: [stroke, blob, scribble]
+  margin: 0.05
+  color: [0.45, 0.25, 0.05]
+controller:
+  mode: qp
+  frame: {frame: surface, weight_tangential: 1.0, weight_normal: 1.0, weight_orientation: 0.5,
+          kp_position: 400.0, kp_orientation: 400.0}
+  normal_alignment: {weight: 1.0, kp: 400.0}
+  force: {force_ref: 10.0, kp: 0.3, ki: 8.0, leak: 0.5, max_force: 40.0}
+  posture: {weight: 0.001, kp: 25.0}
+approach: {height: 0.05, xy: [0.0, 0.0]}
+episode: {time_budget: 50.0, policy_hz: 10.0, record_hz: 120.0}
+cameras: {size: [96, 96], names: [wrist, front, side]}

@@ -1,0 +1,42 @@
+# Whiteboard wiping: a horizontal board (table-like) in front of the robot, wiped with a sponge.
+# Surface pose is relative to the robot base (world frame when the base is at the origin).
+name: whiteboard
+description: Remove marker traces from a flat whiteboard with a sponge.
+surface:
+  type: plane
+  size: [0.35, 0.50]            # local x (away from the robot) x local y (sideways), m
+  pose: {xyz: [0.52, 0.0, 0.15], rpy_deg: [0.0, 0.0, 0.0]}
+tool:
+  type: sponge
+  mass: 0.25                    # rigid handle + backing plate, kg
+  handle_length: 0.06
+  handle_radius: 0.02
+  friction: 0.35
+  sponge:
+    size: [0.10, 0.07]
+    thickness: 0.03
+    pad_mass: 0.03
+    stiffness: 2000.0           # N/m: 5 mm -> ~10 N, 15 mm -> ~30 N
+    damping: 12.0
+    preload: 0.5
+    travel: 0.02
+contact:
+  force_ref: 10.0
+  force_band: [4.0, 25.0]
+  over_force: 45.0
+  angle_tol_deg: 15.0
+stains:
+  count: [1, 3]
+  kinds: [stroke, blob, scribble]
+  margin: 0.05
+  color: [0.10, 0.15, 0.75]
+controller:
+  mode: qp
+  frame: {frame: surface, weight_tangential: 1.0, weight_normal: 1.0, weight_orientation: 0.5,
+          kp_position: 400.0, kp_orientation: 400.0}
+  normal_alignment: {weight: 1.0, kp: 400.0}
+  force: {force_ref: 10.0, kp: 0.3, ki: 8.0, leak: 0.5, max_force: 40.0}
+  posture: {weight: 0.001, kp: 25.0}
+approach: {height: 0.05, xy: [0.0, 0.0]}
+episode: {time_budget: 40.0, policy_hz: 10.0, record_hz: 120.0}
+cameras: {size: [96, 96], names: [wrist, front, side]}

@@ -1,0 +1,111 @@
+"""Limits as bounds on qdd, and the controller respecting them at full speed."""
+
+import numpy as np
+import pytest
+
+from pin_plant import PinPlant
+from scp_wbc.control import ControllerConfig, Reference, RobotState, WholeBodyController
+from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVelocityLimit
+
+
+def test_viability_bound_brakes_before_the_limit(robot):
+    """Pushing at the position limit's upper bound from full speed never crosses q_max - margin
+    and never needs more deceleration than brake_fraction * a_max (plus one tick's worth)."""
+    state = RobotState(robot)
+    dt, margin, frac = 1e-3, 0.05, 0.5
+    lim = JointPositionLimit(robot.q_min, robot.q_max, robot.a_max, margin, frac)
+    q = robot.q_home.copy()
+    q[:] = np.clip(q, robot.q_min + 0.2, robot.q_max - 0.6)
+    dq = robot.v_max.copy()
+    min_acc = np.zeros(robot.n)
+    for _ in range(3000):
+        state.q, state.dq = q, dq
+        qdd = np.minimum(lim.compute_bounds(state, dt).upper, 1e3)
+        min_acc = np.minimum(min_acc, qdd)
+        dq = dq + dt * qdd
+        q = q + dt * dq
+        assert np.all(q <= robot.q_max - margin + 1e-9)
+    assert np.all(min_acc >= -frac * robot.a_max * 1.05 - 1.0)
+    assert np.all(np.abs(dq) < 0.05)  # came to rest at the limit
+
+
+def test_limits_as_inequalities(robot):
+    state = RobotState(robot)
+    rng = np.random.default_rng(0)
+    state.update(robot.random_configuration(rng), rng.uniform(-1, 1, robot.n))
+    bias = rng.uniform(-1, 1, robot.n)
+    for lim in (JointPositionLimit(robot.q_min, robot.q_max, robot.a_max), JointVelocityLimit(robot.v_max),
+                JointTorqueLimit(robot.tau_max)):
+        b = lim.compute_bounds(state, 1e-3, bias)
+        G, h = lim.compute_qp_inequalities(state, 1e-3, bias)
+        assert G.shape == (2 * robot.n, robot.n) and h.shape == (2 * robot.n,)
+        for _ in range(20):
+            x = rng.uniform(-200, 200, robot.n)
+            v = x if b.C is None else b.C @ x
+            inside = bool(np.all(v <= b.upper) and np.all(v >= b.lower))
+            assert inside == bool(np.all(G @ x <= h))
+    tl = JointTorqueLimit(robot.tau_max, margin=0.1)
+    b = tl.compute_bounds(state, 1e-3, bias)
+    qdd = np.linalg.solve(state.M, b.upper)
+    assert np.allclose(state.M @ qdd + state.h + bias, 0.9 * robot.tau_max)
+
+
+def _run(robot, controller, plant, targets, seconds, posture=None):
+    T0 = robot.frame_pose(robot.q_home)
+    n_ticks = int(seconds / plant.dt)
+    worst = dict(q=-np.inf, dq=0.0, tau=0.0)
+    fallbacks = 0
+    per_target = n_ticks // len(targets)
+    for k in range(n_ticks):
+        ref = T0.copy()
+        ref[:3, 3] = targets[min(k // per_target, len(targets) - 1)]
+        tau, status = controller.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=ref), None)
+        assert np.all(np.isfinite(tau))
+        fallbacks += status.fallback
+        worst["tau"] = max(worst["tau"], float(np.max(np.abs(tau) / robot.tau_max)))
+        plant.step(tau)
+        worst["q"] = max(worst["q"], float(np.max(np.maximum(plant.q - robot.q_max, robot.q_min - plant.q))))
+        worst["dq"] = max(worst["dq"], float(np.max(np.abs(plant.dq) / robot.v_max)))
+    return worst, fallbacks
+
+
+FAR_TARGETS = [np.array([2.0, 1.5, 1.5]), np.array([-1.5, -2.0, 0.2]), np.array([0.1, 0.0, -1.0]),
+               np.array([0.0, 2.0, 2.0])]
+
+
+def test_far_targets_respect_all_limits(robot):
+    """10 s of targets far outside the workspace: q, dq and tau stay inside their limits."""
+    plant = PinPlant(robot)
+    plant.reset(robot.q_home)
+    controller = WholeBodyController(robot, ControllerConfig())
+    worst, fallbacks = _run(robot, controller, plant, FAR_TARGETS, 10.0)
+    assert worst["q"] <= 0.0, worst
+    assert worst["dq"] <= 1.0, worst
+    assert worst["tau"] <= 1.0, worst
+    assert worst["dq"] > 0.5  # it did move fast
+    assert fallbacks == 0
+
+
+def test_posture_beyond_joint_limits_respects_all_limits(robot):
+    """Posture target beyond every joint limit, high gain: the joints run into the limits at full speed."""
+    plant = PinPlant(robot)
+    plant.reset(robot.q_home)
+    cfg = ControllerConfig()
+    cfg.frame.active = False
+    cfg.posture.weight, cfg.posture.kp = 1.0, 400.0
+    controller = WholeBodyController(robot, cfg)
+    worst_q, worst_dq, worst_tau, closest = -np.inf, 0.0, 0.0, np.inf
+    for phase, sign in enumerate((1.0, -1.0)):
+        controller.posture_task.q_ref = np.where(sign > 0, robot.q_max + 1.0, robot.q_min - 1.0)
+        for _ in range(5000):
+            tau, status = controller.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=np.eye(4)))
+            assert not status.fallback
+            worst_tau = max(worst_tau, float(np.max(np.abs(tau) / robot.tau_max)))
+            plant.step(tau)
+            worst_q = max(worst_q, float(np.max(np.maximum(plant.q - robot.q_max, robot.q_min - plant.q))))
+            worst_dq = max(worst_dq, float(np.max(np.abs(plant.dq) / robot.v_max)))
+        gap = robot.q_max - plant.q if sign > 0 else plant.q - robot.q_min
+        closest = min(closest, float(np.max(gap)))
+    assert worst_q <= 0.0 and worst_dq <= 1.0 and worst_tau <= 1.0
+    assert closest < 0.1  # every joint ended near its limit (inside the margin)
+    assert "position" in " ".join(status.active_limits)

@@ -1,0 +1,179 @@
+"""MuJoCo plant vs the controller's Pinocchio model; actuators, contact, cameras, disturbances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import ik, press, tool_target_on_surface
+
+from scp_wbc.robot import load_robot
+from scp_wbc.sim.plant import Plant, PlantMismatch
+from scp_wbc.sim.task import load_task
+
+
+@pytest.fixture(scope="module")
+def whiteboard():
+    return load_task("whiteboard")
+
+
+def _robot_root(plant) -> int:
+    m = plant.model
+    return next(b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and m.body(b).name != "surface")
+
+
+@pytest.mark.parametrize("name", ["iiwa14", "panda"])
+def test_fk_mass_and_gravity_agree_with_pinocchio(name, whiteboard):
+    import mujoco
+
+    robot = load_robot(name)
+    plant = Plant(robot, whiteboard)
+    m, d = plant.model, plant.data
+    rng = np.random.default_rng(7)
+    bodies = [m.body(b).name for b in range(1, m.nbody) if robot.model.existFrame(m.body(b).name)]
+    assert robot.flange_frame in bodies and len(bodies) >= 8
+    for _ in range(20):
+        q = robot.random_configuration(rng)
+        plant.reset(q)
+        for b in bodies:
+            T = robot.frame_pose(q, b)
+            np.testing.assert_allclose(d.body(b).xpos, T[:3, 3], atol=1e-9, err_msg=b)
+            np.testing.assert_allclose(d.body(b).xmat.reshape(3, 3), T[:3, :3], atol=1e-9, err_msg=b)
+        np.testing.assert_allclose(plant.tool_pose(), robot.frame_pose(q), atol=1e-9)
+        # gravity torques at zero velocity (tool included in both)
+        np.testing.assert_allclose(d.qfrc_bias[plant._vadr], robot.gravity(q), atol=1e-8)
+    total_pin = sum(robot.model.inertias[j].mass for j in range(robot.model.njoints))
+    assert m.body_subtreemass[_robot_root(plant)] == pytest.approx(total_pin, abs=1e-9)
+    # joint-space inertia matches too (armature shared by both models)
+    q = robot.random_configuration(rng)
+    plant.reset(q)
+    M = np.zeros((m.nv, m.nv))
+    if hasattr(d, "qM"):  # MuJoCo 3
+        mujoco.mj_fullM(m, M, d.qM)
+    else:  # MuJoCo >= 4
+        mujoco.mj_fullM(m, d, M)
+    idx = plant._vadr
+    Mp = pin.crba(robot.model, robot.data, q)
+    Mp = np.triu(Mp) + np.triu(Mp, 1).T
+    np.testing.assert_allclose(M[np.ix_(idx, idx)], Mp, atol=1e-8)
+
+
+def test_mismatch_changes_the_plant_only(iiwa, whiteboard):
+    nominal = Plant(iiwa, whiteboard)
+    mass_nominal = nominal.model.body_subtreemass[_robot_root(nominal)]
+    arm_mass = sum(nominal.model.body(nominal.model.jnt_bodyid[nominal.model.joint(j).id]).mass[0]
+                   for j in iiwa.joint_names)
+    g_nominal = iiwa.gravity(iiwa.q_home)
+    plant = Plant(iiwa, whiteboard, mismatch=PlantMismatch(mass_scale=1.05, extra_tool_mass=0.2))
+    mass = plant.model.body_subtreemass[_robot_root(plant)]
+    assert mass - mass_nominal == pytest.approx(0.05 * arm_mass + 0.2, rel=1e-9)
+    np.testing.assert_allclose(iiwa.gravity(iiwa.q_home), g_nominal)  # controller model untouched
+    plant.reset(iiwa.q_home)
+    assert np.abs(plant.data.qfrc_bias[plant._vadr] - g_nominal).max() > 0.5
+
+
+def test_actuators_clip_to_effort_limits_and_measure_with_seeded_noise(iiwa, whiteboard):
+    plant = Plant(iiwa, whiteboard, torque_noise_std=0.5, seed=3)
+    plant.reset(iiwa.q_home)
+    sign = np.array([1, -1, 1, -1, 1, -1, 1.0])
+    plant.step(10 * iiwa.tau_max * sign)
+    np.testing.assert_allclose(plant.applied_torque, iiwa.tau_max * sign)
+    plant.step(0.5 * iiwa.tau_max * sign)
+    np.testing.assert_allclose(plant.applied_torque, 0.5 * iiwa.tau_max * sign)
+    a = plant.measured_torque()
+    other = Plant(iiwa, whiteboard, torque_noise_std=0.5, seed=3)
+    other.reset(iiwa.q_home)
+    other.step(10 * iiwa.tau_max * sign)
+    other.step(0.5 * iiwa.tau_max * sign)
+    np.testing.assert_allclose(other.measured_torque(), a)
+    assert 0.05 < np.std(a - plant.applied_torque) < 2.0
+
+
+def test_external_wrench_maps_through_the_tool_jacobian(iiwa, whiteboard):
+    import mujoco
+
+    plant = Plant(iiwa, whiteboard)
+    q = iiwa.q_home
+    plant.reset(q)
+    F = np.array([3.0, -20.0, 7.0])
+    M = np.array([0.5, 0.0, -1.0])
+    plant.apply_external_wrench(F, M)
+    mujoco.mj_forward(plant.model, plant.data)
+    d = plant.data
+    ext = (d.qfrc_smooth - d.qfrc_actuator - d.qfrc_passive + d.qfrc_bias)[plant._vadr]
+    J = iiwa.frame_jacobian(q)
+    np.testing.assert_allclose(ext, J.T @ np.concatenate([F, M]), atol=1e-9)
+    plant.clear_external_wrench()
+    mujoco.mj_forward(plant.model, plant.data)
+    assert np.abs(plant.data.xfrc_applied).max() == 0.0
+
+
+def test_sponge_compresses_5_to_15_mm_for_the_contact_force_range(iiwa, whiteboard):
+    plant = Plant(iiwa, whiteboard)
+    surf = plant.surface
+    target = tool_target_on_surface(surf, 0.02, -0.05, 0.01)
+    q0 = ik(iiwa, target, iiwa.q_home)
+    results = []
+    for force in (10.0, 20.0, 30.0):
+        plant.reset(q0)
+        states = press(plant, target, force, 1.5)
+        fn = np.array([s.force_normal for s in states[-30:]])  # last 0.3 s
+        _, _, dist = surf.project(plant.tool_pose()[:3, 3])
+        results.append((force, fn.mean(), fn.std(), -dist))
+        assert states[-1].in_contact and states[-1].ends_touching == (True, True)
+        assert not states[-1].non_tool_contact
+        assert np.isfinite(plant.q).all() and np.abs(plant.dq).max() < 0.05
+    for force, mean, std, compression in results:
+        assert mean == pytest.approx(force, rel=0.08)  # ground truth matches the applied push
+        assert std < 0.1 * force  # steady contact, no chatter
+    comp = np.array([r[3] for r in results])
+    assert 0.004 <= comp[0] <= 0.006  # ~10 N at 5 mm
+    assert 0.013 <= comp[-1] <= 0.016  # ~30 N at 15 mm
+    assert np.all(np.diff(comp) > 0.003)
+
+
+def test_squeegee_ends_touch_only_when_aligned():
+    robot = load_robot("iiwa14")
+    task = load_task("windscreen")
+    plant = Plant(robot, task)
+    surf = plant.surface
+    target = tool_target_on_surface(surf, 0.0, 0.0, 0.01)
+    q0 = ik(robot, target, robot.q_home)
+    plant.reset(q0)
+    states = press(plant, target, 15.0, 2.0)
+    assert states[-1].uniform and states[-1].force_normal == pytest.approx(15.0, rel=0.1)
+    assert np.std([s.force_normal for s in states[-30:]]) < 1.5
+    # roll the blade about the tool y-axis: one end lifts off
+    c, s = np.cos(np.radians(12)), np.sin(np.radians(12))
+    tilted = target.copy()
+    tilted[:3, :3] = target[:3, :3] @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    q1 = ik(robot, tilted, q0)
+    plant.reset(q1)
+    states = press(plant, tilted, 15.0, 1.5)
+    last = states[-1]
+    assert last.in_contact and not last.uniform and sum(last.ends_touching) == 1
+
+
+def test_cameras_render_non_constant_images_and_show_stains(iiwa, whiteboard):
+    plant = Plant(iiwa, whiteboard, render_size=(64, 80))
+    q = ik(iiwa, tool_target_on_surface(plant.surface, 0.0, 0.1, 0.08), iiwa.q_home)
+    plant.reset(q)
+    imgs = {}
+    for cam in ("wrist", "front", "side"):
+        img = plant.render(cam)
+        assert img.shape == (64, 80, 3) and img.dtype == np.uint8
+        assert img.std() > 5.0
+        imgs[cam] = img
+    assert not np.array_equal(imgs["front"], imgs["side"])
+    with pytest.raises(ValueError, match="camera"):
+        plant.render("top")
+    tex = plant.base_texture()
+    X, Y = plant.texture_pixel_coords()
+    tex[(np.abs(X) < 0.15) & (np.abs(Y - 0.1) < 0.2)] = (200, 0, 0)
+    plant.set_stain_texture(tex)
+    after = plant.render("front").astype(int)
+    red_gain = (after[..., 0] - after[..., 1]).mean() - (imgs["front"][..., 0].astype(int) - imgs["front"][..., 1]).mean()
+    assert red_gain > 5.0
+    with pytest.raises(ValueError, match="uint8"):
+        plant.set_stain_texture(np.zeros((3, 3, 3), np.uint8))
+    plant.close()

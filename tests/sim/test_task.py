@@ -1,0 +1,109 @@
+"""Task files load strictly and place reachable surfaces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from scp_wbc.config import ConfigError, to_dict
+from scp_wbc.paths import tasks_dir
+from scp_wbc.sim.task import load_task, task_from_dict
+from scp_wbc.sim.tools import tool_inertia, tool_offset
+
+TASKS = ["whiteboard", "freeform", "windscreen"]
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_shipped_tasks_load_with_typed_sections(name):
+    task = load_task(name)
+    assert task.name == name
+    assert type(task.controller).__name__ == "ControllerConfig"
+    assert type(task.stains).__name__ == "StainSpec"
+    surf = task.make_surface()
+    c = surf.point(0.0, 0.0)
+    # in front of the robot, within the arm's reach from the shoulder (0, 0, 0.36)
+    assert 0.35 < c[0] < 0.75 and abs(c[1]) < 0.1
+    corners = surf.point(np.array([-1, 1, -1, 1]) * surf.size[0] / 2, np.array([-1, -1, 1, 1]) * surf.size[1] / 2)
+    wrist = corners + (task.tool.length + 0.126) * surf.normal(
+        np.array([-1, 1, -1, 1]) * surf.size[0] / 2, np.array([-1, -1, 1, 1]) * surf.size[1] / 2)
+    assert np.all(np.linalg.norm(wrist - [0, 0, 0.36], axis=1) < 0.80)
+    # normal faces the robot side / up
+    assert surf.normal(0.0, 0.0)[2] > 0.5
+
+
+def test_round_trip_through_to_dict(tmp_path):
+    task = load_task("windscreen")
+    data = to_dict(task)
+    path = tmp_path / "copy.yaml"
+    path.write_text(yaml.safe_dump(data))
+    again = load_task(path)
+    assert again.surface == task.surface and again.tool == task.tool and again.contact == task.contact
+
+
+def _base() -> dict:
+    return yaml.safe_load((tasks_dir() / "whiteboard.yaml").read_text())
+
+
+def test_unknown_key_names_file_and_key(tmp_path):
+    data = _base()
+    data["tool"]["sponge"]["softness"] = 3
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"bad.yaml.*tool.sponge.softness.*unknown key"):
+        load_task(p)
+    data = _base()
+    data["episod"] = {}
+    with pytest.raises(ConfigError, match=r"x.yaml.*'episod'"):
+        task_from_dict(data, "x.yaml")
+
+
+@pytest.mark.parametrize("path,value,pattern", [
+    (("contact", "force_ref"), 100.0, r"contact.force_ref.*out of range"),
+    (("tool", "type"), "mop", r"tool.type.*expected one of"),
+    (("tool", "sponge", "thickness"), "thick", r"tool.sponge.thickness.*number"),
+    (("cameras", "names"), ["top"], r"cameras.names"),
+    (("episode", "policy_hz"), 0.0, r"episode.policy_hz.*out of range"),
+    (("controller", "force", "kq"), 1.0, r"controller.force.kq"),
+    (("stains", "colour"), [1, 0, 0], r"stains.colour"),
+])
+def test_bad_values_name_the_key(path, value, pattern):
+    data = _base()
+    d = data
+    for k in path[:-1]:
+        d = d[k]
+    d[path[-1]] = value
+    with pytest.raises(ConfigError, match=pattern):
+        task_from_dict(data, "task.yaml")
+
+
+def test_mesh_task_missing_file_and_relative_path(tmp_path):
+    from scp_wbc.sim.surfaces import surface_from_dict, write_obj
+
+    data = _base()
+    data["surface"] = {"type": "mesh", "path": "cad/board.obj", "pose": {"xyz": [0.5, 0, 0.15]}}
+    p = tmp_path / "mine.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"mine.yaml.*surface.path.*not found.*board.obj"):
+        load_task(p)
+    (tmp_path / "cad").mkdir()
+    V, F = surface_from_dict({"type": "bumps", "size": [0.3, 0.3]}).mesh(0.01)
+    write_obj(tmp_path / "cad" / "board.obj", V, F)
+    task = load_task(p)
+    surf = task.make_surface()
+    assert surf.size == pytest.approx((0.3, 0.3))
+    assert surf.point(0, 0)[2] > 0.15
+
+
+def test_tool_offset_and_inertia():
+    sponge = load_task("whiteboard").tool
+    T = tool_offset(sponge)
+    assert T[2, 3] == pytest.approx(sponge.handle_length + sponge.sponge.thickness)
+    np.testing.assert_allclose(T[:3, :3], np.eye(3))
+    inertia = tool_inertia(sponge)
+    assert inertia.mass == pytest.approx(sponge.mass + sponge.sponge.pad_mass)
+    assert 0 < inertia.com[2] < T[2, 3] and np.all(inertia.inertia_diag > 0)
+    sq = load_task("windscreen").tool
+    inertia = tool_inertia(sq)
+    assert inertia.mass == pytest.approx(sq.mass + sq.squeegee.segments * sq.squeegee.segment_mass)
+    assert inertia.inertia_diag[1] > inertia.inertia_diag[2] * 0.5  # long blade along x
