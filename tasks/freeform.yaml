@@ -4,8 +4,8 @@ name: freeform
 description: Wipe stains off a smooth free-form surface (bumps and saddles) with a sponge.
 surface:
   type: bumps
-  size: [0.38, 0.45]
-  pose: {xyz: [0.52, 0.0, 0.12], rpy_deg: [0.0, 0.0, 0.0]}
+  size: [0.34, 0.42]
+  pose: {xyz: [0.60, 0.0, 0.18], rpy_deg: [0.0, 0.0, 0.0]}
   params:
     saddle: 0.15                # 1/m: h += saddle * (x^2 - y^2)
     bumps:
@@ -24,6 +24,7 @@ tool:
     stiffness: 2000.0
     damping: 12.0
     travel: 0.025
+    tilt_stiffness: 1.0         # pad tilt springs, relative to a uniform foam layer
 contact:
   force_ref: 10.0
   force_band: [4.0, 25.0]

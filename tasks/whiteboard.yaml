@@ -4,8 +4,8 @@ name: whiteboard
 description: Remove marker traces from a flat whiteboard with a sponge.
 surface:
   type: plane
-  size: [0.35, 0.50]            # local x (away from the robot) x local y (sideways), m
-  pose: {xyz: [0.52, 0.0, 0.15], rpy_deg: [0.0, 0.0, 0.0]}
+  size: [0.32, 0.50]            # local x (away from the robot) x local y (sideways), m
+  pose: {xyz: [0.58, 0.0, 0.15], rpy_deg: [0.0, 0.0, 0.0]}
 tool:
   type: sponge
   mass: 0.25                    # rigid handle + backing plate, kg
@@ -20,6 +20,7 @@ tool:
     damping: 12.0
     preload: 0.5
     travel: 0.02
+    tilt_stiffness: 1.0         # pad tilt springs, relative to a uniform foam layer
 contact:
   force_ref: 10.0
   force_band: [4.0, 25.0]

@@ -5,8 +5,8 @@ name: windscreen
 description: Squeegee foaming cleaner off a doubly curved, steep windscreen panel.
 surface:
   type: windscreen
-  size: [0.40, 0.50]
-  pose: {xyz: [0.56, 0.0, 0.42], rpy_deg: [0.0, -40.0, 0.0]}
+  size: [0.34, 0.46]
+  pose: {xyz: [0.68, 0.0, 0.42], rpy_deg: [0.0, -40.0, 0.0]}
   params:
     radius_x: 1.0               # m, curvature radius up the panel
     radius_y: 0.8               # m, curvature radius sideways

@@ -44,7 +44,7 @@ class FrameTaskConfig:
     weight_orientation: float = 0.5
     kp_position: float = 400.0
     kd_position: float | None = None
-    kp_orientation: float = 400.0
+    kp_orientation: float = 2500.0
     kd_orientation: float | None = None
     mask: list[bool] = field(default_factory=lambda: [True] * 6)
 
@@ -62,7 +62,7 @@ class NormalAlignmentConfig:
 
     active: bool = True
     weight: float = 1.0
-    kp: float = 400.0
+    kp: float = 2500.0
     kd: float | None = None
 
     def validate(self, source: str) -> None:
@@ -76,7 +76,8 @@ class ContactForceConfig:
     Force command ``f = f_ref + kp (f_ref - f_est) + ki I`` (N) with the leaky integral
     ``dI/dt = (f_ref - f_est) - leak I`` clamped to ``|ki I| <= integral_limit`` N; the command is
     clamped to ``[0, max_force]``. Along the normal, the frame task keeps only damping
-    ``normal_damping`` (1/s), so tangential motion stays position-controlled.
+    ``normal_damping`` (1/s), so tangential motion stays position-controlled. Before the estimate
+    first exceeds ``contact_threshold`` N the command is ``f_ref`` alone (no wind-up on approach).
     """
 
     active: bool = True
@@ -87,10 +88,12 @@ class ContactForceConfig:
     integral_limit: float = 10.0
     max_force: float = 40.0
     normal_damping: float = 30.0
+    contact_threshold: float = 1.0
 
     def validate(self, source: str) -> None:
         _check_gains(source, "controller.force", self,
-                     ("force_ref", "kp", "ki", "leak", "integral_limit", "max_force", "normal_damping"))
+                     ("force_ref", "kp", "ki", "leak", "integral_limit", "max_force", "normal_damping",
+                      "contact_threshold"))
 
 
 @dataclass
@@ -150,13 +153,16 @@ class EstimatorConfig:
     """Generalised momentum observer (:class:`~scp_wbc.control.estimation.MomentumObserver`).
 
     ``gain`` 1/s (observer bandwidth); ``pinv_damping`` is the damping of the pseudo-inverse of
-    J^T (N m); ``force_only`` estimates the 3-D tool force only (point contact) instead of a wrench.
+    J^T (N m); ``force_only`` estimates the 3-D tool force only (point contact) instead of a wrench;
+    ``tare_on_contact`` zeroes the residual (joint space) when a contact frame becomes active, like
+    taring a force sensor before touching, which removes the static part of the model error.
     """
 
     gain: float = 60.0
     pinv_damping: float = 1e-3
-    force_only: bool = True
+    force_only: bool = False
     model_joint_damping: bool = True
+    tare_on_contact: bool = True
 
     def validate(self, source: str) -> None:
         check_range(source, "controller.estimator.gain", self.gain, 1e-3, 1e4)

@@ -70,6 +70,7 @@ class WholeBodyController:
         self.qp: DenseQP | None = None
         self.configure(self.config)
         self._last_tau = robot.gravity(robot.q_home)
+        self._was_active = False
         self.fail_next_solve = False  # test hook: the next QP solve is treated as failed
 
     # ----------------------------------------------------------------- configuration
@@ -84,7 +85,8 @@ class WholeBodyController:
         self.frame_task.normal_damping = c.force.normal_damping
         self.alignment_task.set_gains(c.normal_alignment.weight, c.normal_alignment.kp, c.normal_alignment.kd)
         fc = c.force
-        self.force_task.set_gains(fc.force_ref, fc.kp, fc.ki, fc.leak, fc.integral_limit, fc.max_force)
+        self.force_task.set_gains(fc.force_ref, fc.kp, fc.ki, fc.leak, fc.integral_limit, fc.max_force,
+                                  fc.contact_threshold)
         self.posture_task.set_gains(c.posture.weight, c.posture.kp, c.posture.kd)
         self.posture_task.nullspace = c.posture.nullspace
         if c.posture.q_ref is not None:
@@ -124,6 +126,7 @@ class WholeBodyController:
         self.estimator.reset()
         self.force_task.reset()
         self.qp.reset()
+        self._was_active = False
         self.state.update(np.asarray(q, float), np.zeros(self.n))
         self._last_tau = self.state.g.copy()
 
@@ -193,6 +196,9 @@ class WholeBodyController:
         ft = self.frame_task
         ft.set_target(reference.pose, reference.twist, reference.accel)
         in_contact = contact is not None and contact.active
+        if in_contact and not self._was_active and c.estimator.tare_on_contact:
+            self.estimator.tare()
+        self._was_active = in_contact
         bias = self._damp_comp * dq
         rows_A, rows_b = [], []
         R_s = None
@@ -246,6 +252,10 @@ class WholeBodyController:
         if c.limits.velocity:
             vb = self.velocity_limit.compute_bounds(state, dt)
             lb, ub = np.maximum(lb, vb.lower), np.minimum(ub, vb.upper)
+            if np.any(lb > ub):  # position and velocity bounds disagree: the velocity bound wins
+                bad = lb > ub
+                pick = np.clip(0.5 * (lb + ub), vb.lower, vb.upper)
+                lb, ub = np.where(bad, pick, lb), np.where(bad, pick, ub)
         if c.limits.torque:
             tb = self.torque_limit.compute_bounds(state, dt, bias)
             C, l, u = tb.C, tb.lower, tb.upper

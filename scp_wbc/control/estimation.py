@@ -17,7 +17,8 @@ class MomentumObserver:
     model (``D`` is the model's viscous joint damping, if enabled). The external force at the tool
     is ``F = (J J^T + lambda^2 I)^-1 J r`` (damped pseudo-inverse of J^T; J the 3xn linear part if
     ``force_only``, else the 6xn Jacobian giving [force; torque]) in world axes: the force the
-    environment applies on the tool.
+    environment applies on the tool. :meth:`tare` stores the current residual as an offset that
+    is subtracted from then on (``residual`` stays raw, ``external_torque`` is tared).
     """
 
     def __init__(self, robot: RobotModel, gain: float = 60.0, pinv_damping: float = 1e-3,
@@ -28,6 +29,8 @@ class MomentumObserver:
         self.damping = robot.damping.copy() if model_joint_damping else np.zeros(self.n)
         self.gain, self.pinv_damping, self.force_only = gain, pinv_damping, force_only
         self.residual = np.zeros(self.n)
+        self.offset = np.zeros(self.n)
+        self.external_torque = np.zeros(self.n)
         self.wrench = np.zeros(6)
         self._integral = np.zeros(self.n)
         self._p0: np.ndarray | None = None
@@ -37,7 +40,12 @@ class MomentumObserver:
         self._p0 = None
         self._integral[:] = 0.0
         self.residual[:] = 0.0
+        self.offset[:] = 0.0
         self.wrench[:] = 0.0
+
+    def tare(self) -> None:
+        """Take the current residual as zero external torque (call before contact)."""
+        self.offset = self.residual.copy()
 
     def update(self, state: RobotState, tau_measured: np.ndarray, dt: float) -> np.ndarray:
         """Advance by ``dt`` s with the joint torque applied over the last period (N m); returns r (n,)."""
@@ -52,11 +60,12 @@ class MomentumObserver:
             beta = state.g - C.T @ dq + self.damping * dq
             self._integral += (tau_measured - beta + self.residual) * dt
             self.residual = self.gain * (p - self._p0 - self._integral)
+        self.external_torque = self.residual - self.offset
         J = state.J[:3] if self.force_only else state.J
         lam2 = self.pinv_damping**2
         A = J @ J.T
         A[np.diag_indices_from(A)] += lam2
-        F = np.linalg.solve(A, J @ self.residual)
+        F = np.linalg.solve(A, J @ self.external_torque)
         self.wrench[: F.shape[0]] = F
         if self.force_only:
             self.wrench[3:] = 0.0

@@ -138,7 +138,7 @@ class ArcLengthDMP:
         F = self.forcing(k)
         u = az * bz * self.goal + F  # (k+1, D)
         xi0 = np.stack([y0, dy0])  # (2, D)
-        xi = np.einsum("kab,bd->kad", P[: k + 1], xi0) + np.einsum("kja,jd->kad", T[: k + 1, : k + 1], u)
+        xi = P[: k + 1] @ xi0 + T[: k + 1, :, : k + 1] @ u
         y, dy = xi[:, 0], xi[:, 1]
         ddy = az * (bz * (self.goal - y) - dy) + F
         sigma = np.arange(k + 1) / cfg.n_steps
@@ -175,16 +175,19 @@ def sample_in_time(path: PhasePath, profile: PathSpeedProfile):
     """
     L = path.length
     sigma = profile.s / L
-    ds = profile.ds / L
-    dds = profile.dds / L
+    ds = (profile.ds / L)[:, None]
+    dds = (profile.dds / L)[:, None]
     k, tau, h = _locate(path, sigma)
-    y0, y1 = path.y[k], path.y[k + 1]
-    m0, m1 = path.dy[k] * h, path.dy[k + 1] * h
+    y, dy, ddy = path.y, path.dy, path.ddy
+    D = y.shape[1]
+    # per-interval polynomial coefficients, gathered once: Hermite position (slopes dy), linear dy, ddy
+    m0, m1 = dy[:-1] * h, dy[1:] * h
+    dyy = y[1:] - y[:-1]
+    C = np.concatenate([y[:-1], m0, 3 * dyy - 2 * m0 - m1, -2 * dyy + m0 + m1,
+                        dy[:-1], dy[1:] - dy[:-1], ddy[:-1], ddy[1:] - ddy[:-1]], axis=1)[k]
     t = tau[:, None]
-    t2, t3 = t * t, t * t * t
-    pos = (2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * y1 + (t3 - t2) * m1
-    dy = path.dy[k] + t * (path.dy[k + 1] - path.dy[k])
-    ddy = path.ddy[k] + t * (path.ddy[k + 1] - path.ddy[k])
-    vel = dy * ds[:, None]
-    acc = ddy * (ds**2)[:, None] + dy * dds[:, None]
-    return pos, vel, acc
+    c = [C[:, i * D:(i + 1) * D] for i in range(8)]
+    pos = c[0] + t * (c[1] + t * (c[2] + t * c[3]))
+    vdy = c[4] + t * c[5]
+    addy = c[6] + t * c[7]
+    return pos, vdy * ds, addy * (ds * ds) + vdy * dds

@@ -50,18 +50,20 @@ def quat_grid(quats: np.ndarray, phase: np.ndarray, n_steps: int) -> np.ndarray:
 
 
 def _integrate(q0, eta0, qg, f, h, az, bz, n):
-    """Scalar-python loop of the discrete Geo-DMP (fast for the small n used here)."""
+    """Scalar-python loop of the discrete Geo-DMP (fast for the small n used here).
+
+    Returns quaternions (n+1, 4), eta (n+1, 3) and d eta / d sigma (n+1, 3) at the grid points.
+    """
     qw, qx, qy, qz = (float(v) for v in q0)
     ex, ey, ez = (float(v) for v in eta0)
     gw, gx, gy, gz = (float(v) for v in qg)
-    out_q = np.empty((n + 1, 4))
-    out_e = np.empty((n + 1, 3))
-    out_d = np.empty((n + 1, 3))
-    out_q[0] = (qw, qx, qy, qz)
-    out_e[0] = (ex, ey, ez)
-    fl = f.tolist()
+    out_q = [(qw, qx, qy, qz)]
+    out_e = [(ex, ey, ez)]
+    out_d = []
     hh = 0.5 * h
-    for k in range(n + 1):
+    azbz = az * bz
+    sqrt, atan2, cos, sin = math.sqrt, math.atan2, math.cos, math.sin
+    for k, (f0, f1, f2) in enumerate(f.tolist()):
         # error quaternion d = q_g * conj(q), shorter arc, e = 2 log(d)
         dw = gw * qw + gx * qx + gy * qy + gz * qz
         dx = -gw * qx + gx * qw - gy * qz + gz * qy
@@ -69,30 +71,29 @@ def _integrate(q0, eta0, qg, f, h, az, bz, n):
         dz = -gw * qz - gx * qy + gy * qx + gz * qw
         if dw < 0.0:
             dw, dx, dy, dz = -dw, -dx, -dy, -dz
-        nv = math.sqrt(dx * dx + dy * dy + dz * dz)
-        s = 2.0 * math.atan2(nv, dw) / nv if nv > 1e-12 else 2.0
-        fk = fl[k]
-        ax = az * (bz * s * dx - ex) + fk[0]
-        ay = az * (bz * s * dy - ey) + fk[1]
-        a_z = az * (bz * s * dz - ez) + fk[2]
-        out_d[k] = (ax, ay, a_z)
+        nv = sqrt(dx * dx + dy * dy + dz * dz)
+        s = azbz * (2.0 * atan2(nv, dw) / nv if nv > 1e-12 else 2.0)
+        ax = s * dx - az * ex + f0
+        ay = s * dy - az * ey + f1
+        a_z = s * dz - az * ez + f2
+        out_d.append((ax, ay, a_z))
         if k == n:
             break
         ex += h * ax
         ey += h * ay
         ez += h * a_z
         rx, ry, rz = hh * ex, hh * ey, hh * ez
-        nr = math.sqrt(rx * rx + ry * ry + rz * rz)
-        cw = math.cos(nr)
-        sc = math.sin(nr) / nr if nr > 1e-12 else 1.0
+        nr = sqrt(rx * rx + ry * ry + rz * rz)
+        cw = cos(nr)
+        sc = sin(nr) / nr if nr > 1e-12 else 1.0
         rx, ry, rz = rx * sc, ry * sc, rz * sc
         qw, qx, qy, qz = (cw * qw - rx * qx - ry * qy - rz * qz,
                           cw * qx + rx * qw + ry * qz - rz * qy,
                           cw * qy - rx * qz + ry * qw + rz * qx,
                           cw * qz + rx * qy - ry * qx + rz * qw)
-        out_q[k + 1] = (qw, qx, qy, qz)
-        out_e[k + 1] = (ex, ey, ez)
-    return out_q, out_e, out_d
+        out_q.append((qw, qx, qy, qz))
+        out_e.append((ex, ey, ez))
+    return np.array(out_q), np.array(out_e), np.array(out_d)
 
 
 class GeodesicQuaternionDMP:
@@ -196,11 +197,12 @@ def sample_quat_in_time(path: PhasePath, sigma: np.ndarray, dsigma: np.ndarray, 
     sig = np.clip(sigma, 0.0, path.sigma[-1])
     k = np.minimum((sig / h).astype(int), n - 1)
     tau = ((sig - k * h) / h)[:, None]
-    q0, q1 = path.y[k], path.y[k + 1]
-    # exact step rotation of the integrator: q1 = exp(h eta_{k+1} / 2) q0
-    q = Q.mul(Q.exp(0.5 * h * tau * path.dy[k + 1]), q0)
-    eta = path.dy[k] + tau * (path.dy[k + 1] - path.dy[k])
-    deta = path.ddy[k] + tau * (path.ddy[k + 1] - path.ddy[k])
-    omega = eta * dsigma[:, None]
-    alpha = deta * (dsigma**2)[:, None] + eta * ddsigma[:, None]
-    return q, omega, alpha
+    eta, deta = path.dy, path.ddy
+    C = np.concatenate([path.y[:-1], eta[1:], eta[:-1], eta[1:] - eta[:-1], deta[:-1], deta[1:] - deta[:-1]],
+                       axis=1)[k]
+    # exact step rotation of the integrator: q_{k+1} = exp(h eta_{k+1} / 2) q_k
+    q = Q.mul(Q.exp((0.5 * h) * tau * C[:, 4:7]), C[:, :4])
+    e = C[:, 7:10] + tau * C[:, 10:13]
+    de = C[:, 13:16] + tau * C[:, 16:19]
+    ds = dsigma[:, None]
+    return q, e * ds, de * (ds * ds) + e * ddsigma[:, None]

@@ -172,7 +172,7 @@ class PoseDMP:
         qpath = self.orientation.rollout_phase(sigma_max, q0, eta0)
         pos, vel, acc = sample_in_time(ppath, profile)
         quat, omega, alpha = sample_quat_in_time(qpath, profile.s / L, profile.ds / L, profile.dds / L)
-        return PoseTrajectory(profile.t.copy(), pos, Q.make_continuous(quat), vel, omega, acc, alpha,
+        return PoseTrajectory(profile.t.copy(), pos, quat, vel, omega, acc, alpha,
                               ppath.saturated)
 
 
@@ -212,3 +212,38 @@ def splice(old: PoseTrajectory, new: PoseTrajectory, t_switch: float, blend: flo
         Q.make_continuous(np.concatenate([head.quat, quat])), np.concatenate([head.velocity, vel]),
         np.concatenate([head.angular_velocity, omg]), np.concatenate([head.acceleration, acc]),
         np.concatenate([head.angular_acceleration, alp]), old.saturated or new.saturated)
+
+
+def next_segment(current: PoseTrajectory | None, t_switch: float, positions: np.ndarray, quats: np.ndarray,
+                 duration: float, *, intent_dt: float = 0.1, speed: float | None = None, rate: float = 1000.0,
+                 blend: float = 0.0, start: PoseState | None = None, config: DMPConfig | None = None,
+                 blend_time: float = 0.1) -> PoseTrajectory:
+    """Fit the next segment and hand over to it at ``t_switch`` (the rule in the module docstring).
+
+    Args:
+        current: the reference being executed (None for the first segment: ``start`` is used,
+            or the first intent at rest).
+        t_switch: hand-over time on ``current``'s time axis (s).
+        positions, quats: the mapped intents (N, 3) / (N, 4) of the new segment.
+        duration: how long the new plan runs (s) (it must cover the next hand-over plus ``blend``).
+        intent_dt: time between intents (s); the cruise path speed defaults to the intents'
+            arc length / ((N - 1) intent_dt).
+        speed: explicit cruise path speed (m/s) instead.
+        blend: cross-fade window (s) of :func:`splice`.
+        start: overrides the start state (e.g. the measured robot state instead of the reference).
+        blend_time: time (s) over which the path speed moves from the start state's to the cruise speed.
+
+    Returns:
+        The spliced reference (``current`` up to ``t_switch``, then the new segment), or the new
+        segment alone when ``current`` is None.
+    """
+    dmp = PoseDMP(config).fit(positions, quats)
+    if start is None:
+        start = current.state_at(t_switch) if current is not None else PoseState(
+            np.asarray(positions[0], float), Q.normalize(quats[0]), np.zeros(3), np.zeros(3))
+    cruise = dmp.length / ((len(positions) - 1) * intent_dt) if speed is None else float(speed)
+    profile = PathSpeedProfile.constant(cruise, duration, rate, start_speed=start.speed, blend_time=blend_time)
+    new = dmp.plan(profile, start)
+    if current is None:
+        return new
+    return splice(current, new, t_switch, blend)

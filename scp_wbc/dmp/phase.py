@@ -91,9 +91,9 @@ def linear_propagator(cfg: DMPConfig) -> tuple[np.ndarray, np.ndarray]:
     """Exact first-order-hold discretisation of ``d[y; z]/dsigma = A [y; z] + b u`` with
     ``A = [[0, 1], [-alpha_z beta_z, -alpha_z]]``, ``b = [0, 1]`` on the grid.
 
-    Returns ``P`` (n_max+1, 2, 2) with ``P[k] = Phi^k`` and ``T`` (n_max+1, n_max+1, 2) with
-    ``xi_k = P[k] xi_0 + sum_j T[k, j] u_j`` (u linear between grid points), so a whole rollout
-    is two tensor contractions.
+    Returns ``P`` (n_max+1, 2, 2) with ``P[k] = Phi^k`` and ``T`` (n_max+1, 2, n_max+1) with
+    ``xi_k = P[k] xi_0 + T[k] u`` (u (n_max+1, D) linear between grid points), so a whole
+    rollout is two batched matrix products.
     """
     h = 1.0 / cfg.n_steps
     az, bz = cfg.alpha_z, cfg.beta
@@ -118,7 +118,7 @@ def linear_propagator(cfg: DMPConfig) -> tuple[np.ndarray, np.ndarray]:
     k_idx, j_idx = np.tril_indices(n + 1, 0)
     mask = j_idx >= 1
     T[k_idx[mask], j_idx[mask]] += Pg1[k_idx[mask] - j_idx[mask]]
-    return P, T
+    return P, np.ascontiguousarray(T.transpose(0, 2, 1))
 
 
 def _natural_second_derivatives(x: np.ndarray, y: np.ndarray) -> np.ndarray:

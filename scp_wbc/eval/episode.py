@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from scp_wbc.eval.runner import ClosedLoop, Disturbances, EpisodeResult, LoopConfig, to_run_log
-from scp_wbc.methods.registry import LEARNED, make_method
+from scp_wbc.methods.registry import LEARNED, METHODS, UnknownMethodError, make_method
 
 
 class MissingCheckpointError(FileNotFoundError):
@@ -56,22 +56,29 @@ class TrialSetup:
     checkpoint: Path | None = None
 
 
-def load_setup(task: str, robot: str, method: str, *, checkpoint: str | Path | None = None,
+def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | None = None,
                demos: str | Path | None = None, ee_frame: str | None = None) -> TrialSetup:
-    """Load task, robot, policy (learned methods) and the demonstration prior (SCP)."""
+    """Load task, robot, policy (learned methods) and the demonstration prior (SCP).
+
+    ``task`` / ``robot``: a name in ``tasks/`` / ``robots/``, a YAML path, or an already loaded
+    TaskConfig / RobotModel.
+    """
     import torch
 
     from scp_wbc.robot import load_robot
     from scp_wbc.sim.task import load_task
 
-    make_method(method)  # validates the name early
-    task_cfg = load_task(task)
-    robot_model = load_robot(robot, ee_frame=ee_frame)
+    if method not in METHODS:
+        raise UnknownMethodError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    task_cfg = load_task(task) if isinstance(task, (str, Path)) else task
+    robot_model = load_robot(robot, ee_frame=ee_frame) if isinstance(robot, (str, Path)) else robot
+    task_name = task if isinstance(task, (str, Path)) else task_cfg.name
+    robot_name = robot if isinstance(robot, (str, Path)) else robot_model.name
     setup = TrialSetup(task=task_cfg, robot=robot_model, method_name=method)
     if method in LEARNED:
         from scp_wbc.policy.checkpoint import load_policy
 
-        setup.checkpoint = resolve_checkpoint(task, robot, checkpoint)
+        setup.checkpoint = resolve_checkpoint(str(task_name), str(robot_name), checkpoint)
         torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
         setup.policy = load_policy(setup.checkpoint)
         if method == "scp":

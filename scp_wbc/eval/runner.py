@@ -78,6 +78,9 @@ class LoopConfig:
     ``time_budget`` s (default: the task's). ``record_hz``: run-log rate (default the task's).
     ``render``: render the policy cameras (always on when a policy is used).
     ``stop_when_clean``: end the episode as soon as every stain is removed.
+    ``guard_impedance``: in impedance mode, keep the joint accelerations implied by the
+    impedance torque inside the controller's position-viability and velocity bounds
+    (:func:`guard_joint_limits`), as the QP does for the other methods.
     """
 
     dt: float = 1e-3
@@ -95,6 +98,7 @@ class LoopConfig:
     settle_time: float = 0.3
     stain_every: int = 2
     contact_cmd_distance: float = 0.005
+    guard_impedance: bool = True
 
     def validate(self) -> None:
         if not (0 < self.dt <= 0.01):
@@ -257,64 +261,6 @@ def _merge(cfg: Any, overrides: dict[str, Any]) -> Any:
     return out
 
 
-class StrokeTracker:
-    """Splits in-contact motion into strokes as :mod:`scp_wbc.eval.metrics` defines them.
-
-    A stroke starts when the tool touches the surface and ends when contact is lost or the
-    tangential direction of motion reverses (turn of more than 90 deg, judged on a smoothed
-    velocity above ``v_min`` m/s). Contact counts as lost after ``debounce`` s without it
-    (the sponge's contact flickers while sliding). Feed it every few ticks.
-    """
-
-    def __init__(self, v_min: float = 0.02, smoothing: float = 0.1, debounce: float = 0.08) -> None:
-        self.v_min = v_min
-        self.smoothing = smoothing
-        self.debounce = debounce
-        self._lost = 0.0
-        self.stroke_id = -1
-        self.in_stroke = False
-        self._dir: np.ndarray | None = None
-        self._v = np.zeros(3)
-        self._p_prev: np.ndarray | None = None
-
-    def update(self, in_contact: bool, p: np.ndarray, normal: np.ndarray, dt: float, stains: Any) -> None:
-        v_raw = np.zeros(3) if self._p_prev is None else (p - self._p_prev) / dt
-        self._p_prev = p.copy()
-        v_t = v_raw - normal * float(normal @ v_raw)
-        self._v = (1 - self.smoothing) * self._v + self.smoothing * v_t
-        self._lost = 0.0 if in_contact else self._lost + dt
-        if self._lost > self.debounce or (not in_contact and not self.in_stroke):
-            if self.in_stroke:
-                stains.end_stroke()
-                self.in_stroke = False
-            self._dir = None
-            return
-        if not self.in_stroke:
-            self._start(stains)
-        speed = float(np.linalg.norm(self._v))
-        if speed > self.v_min:
-            u = self._v / speed
-            if self._dir is None:
-                self._dir = u
-            elif float(u @ self._dir) < 0.0:
-                stains.end_stroke()
-                self._start(stains)
-                self._dir = u
-            else:
-                self._dir = self._dir + 0.1 * (u - self._dir)
-                self._dir /= max(np.linalg.norm(self._dir), 1e-9)
-
-    def _start(self, stains: Any) -> None:
-        self.stroke_id += 1
-        stains.begin_stroke(self.stroke_id)
-        self.in_stroke = True
-
-    def finish(self, stains: Any) -> None:
-        if self.in_stroke:
-            stains.end_stroke()
-            self.in_stroke = False
-
-
 def alignment_errors(surface: Any, T_tool: np.ndarray, tool_type: str, nominal_angle: float
                      ) -> tuple[float, float, np.ndarray]:
     """(signed distance m, orientation error rad, normal) of the tool on the true ``surface``.
@@ -334,27 +280,6 @@ def alignment_errors(surface: Any, T_tool: np.ndarray, tool_type: str, nominal_a
     else:
         err = float(np.arccos(np.clip(-(R[:, 2] @ n), -1.0, 1.0)))
     return float(np.asarray(d)), err, n
-
-
-def paint_stains(plant: Any, stains: Any, cache: dict[str, Any]) -> None:
-    """Draw the remaining stain cells into the plant's surface texture (cameras see them go)."""
-    if cache.get("version") == stains.version:
-        return
-    if "ij" not in cache:
-        X, Y = plant.texture_pixel_coords()
-        a, b = stains.size
-        c = stains.cell_size
-        i = np.clip(np.floor((X + a / 2) / c).astype(int), 0, len(stains.xs) - 1)
-        j = np.clip(np.floor((Y + b / 2) / c).astype(int), 0, len(stains.ys) - 1)
-        cache["ij"] = (i, j)
-        cache["base"] = plant.base_texture()
-        spec_color = getattr(stains, "color", None)
-        cache["color"] = np.asarray(spec_color if spec_color is not None else (0.10, 0.15, 0.75))
-    i, j = cache["ij"]
-    img = cache["base"].copy()
-    img[stains.dirty[i, j]] = (cache["color"] * 255).astype(np.uint8)
-    plant.set_stain_texture(img)
-    cache["version"] = stains.version
 
 
 class ClosedLoop:
@@ -389,6 +314,7 @@ class ClosedLoop:
     # ------------------------------------------------------------------ building
     def _build(self, seed: int) -> None:
         from scp_wbc.control import WholeBodyController
+        from scp_wbc.expert.episode import controller_config_for
         from scp_wbc.sim.plant import Plant
 
         size = self._render_size or tuple(self.task.cameras.size)
@@ -396,7 +322,7 @@ class ClosedLoop:
             self.plant.close()
         self.plant = Plant(self.robot, self.world_task, dt=self.loop.dt, torque_noise_std=self.dist.torque_noise_std,
                            seed=seed, render_size=size)
-        cfg = _merge(self.task.controller, self.method.controller_overrides())
+        cfg = _merge(controller_config_for(self.task), self.method.controller_overrides())
         self.controller = WholeBodyController(self.robot, cfg, dt=self.loop.dt)
         self.controller_config = cfg
 
@@ -412,7 +338,7 @@ class ClosedLoop:
         t0 = time.perf_counter()
         images = {}
         if self.method.uses_policy and self.loop.render:
-            paint_stains(self.plant, stains, self._paint_cache)
+            self._drawer.draw()
             images = {c: self.plant.render(c) for c in self.cameras()}
         timer.add("render", time.perf_counter() - t0)
         T = self.plant.tool_pose()
@@ -432,7 +358,8 @@ class ClosedLoop:
             progress: Callable[[float], None] | None = None) -> EpisodeResult:
         """Play one episode on the stain field ``stains`` (reset here); returns the result."""
         from scp_wbc.control.reference import ContactFrame, Reference
-        from scp_wbc.robot.ik import approach_configuration
+        from scp_wbc.expert.episode import StainDrawer, start_configuration
+        from scp_wbc.sim.stains import SafetyMonitor, StrokeSegmenter
 
         wall0 = time.perf_counter()
         loop = self.loop
@@ -451,14 +378,15 @@ class ClosedLoop:
         record_every = max(1, int(round(1.0 / (record_hz * dt))))
         stain_every = max(1, int(loop.stain_every))
         if q0 is None:
-            q0 = approach_configuration(self.robot, self.world_task, seed=seed)
+            q0 = start_configuration(self.robot, self.world_task, seed=0)
         plant.reset(q0)
         ctrl.reset(q0)
         timer = StageTimer()
         log = EpisodeLog()
         self._force_est = 0.0
         self._contact_points: list[np.ndarray] = []
-        self._paint_cache: dict[str, Any] = {}
+        self._drawer = StainDrawer(plant, stains, task.stains.color)
+        self._drawer.draw(force=True)
         self._n_infer = 0
         obs_hist: deque = deque(maxlen=loop.obs_horizon)
         method.reset(None, self.robot_state(), 0.0)
@@ -470,8 +398,8 @@ class ClosedLoop:
         settle_ticks = int(round(loop.settle_time / dt))
         next_request_tick = int(math.ceil(settle_ticks / policy_every)) * policy_every
         pending: tuple[int, Any] | None = None  # (activation tick, segment)
-        unsafe: list[dict[str, Any]] = []
-        strokes = StrokeTracker()
+        safety = SafetyMonitor(task.contact.over_force, self.robot.q_min, self.robot.q_max)
+        segmenter = StrokeSegmenter()
         first_contact_t: float | None = None
         push_state = 0  # 0 before, 1 pushing, 2 done
         tau_meas = np.zeros(self.robot.n)
@@ -510,6 +438,8 @@ class ClosedLoop:
             # -- controller --------------------------------------------------------------------
             c0 = perf()
             tau, status = ctrl.update(plant.q, plant.dq, tau_meas, ref, contact_frame)
+            if impedance and loop.guard_impedance:
+                tau = guard_joint_limits(ctrl, tau)
             c1 = perf()
             timer.add("controller", c1 - c0)
             if status.fallback:
@@ -539,15 +469,24 @@ class ClosedLoop:
             if k % stain_every == 0:
                 if contact.in_contact and k % 20 == 0 and self._force_est > 1.0:
                     self._contact_points.append(T_tool[:3, 3].copy())
-                strokes.update(bool(contact.in_contact), T_tool[:3, 3], -T_tool[:3, 2], stain_every * dt, stains)
                 stains.update(contact, T_tool, surface, task.tool, task.contact)
-            ev = unsafe_event(contact, plant, self.robot, task, t)
-            if ev is not None and not any(e["kind"] == ev["kind"] and t - e["time"] < 0.5 for e in unsafe):
-                unsafe.append(ev)
+                sid, new = segmenter.update(bool(contact.in_contact), T_tool[:3, 3], t)
+                if new:
+                    stains.begin_stroke(sid)
+                elif sid < 0:
+                    stains.end_stroke()
+                safety.check(t, contact, plant.q)
             c3 = perf()
             timer.add("stains", c3 - c2)
+            stop = None
+            if loop.stop_when_clean and stains.clean:
+                stop = "clean"
+            elif loop.stop_on_unsafe and safety.events:
+                stop = "unsafe"
+            elif getattr(method, "finished", False):
+                stop = "method_done"
             # -- log -------------------------------------------------------------------------
-            if k % record_every == 0:
+            if k % record_every == 0 or stop is not None or k == n_ticks - 1:
                 d, ori, _ = alignment_errors(surface, T_tool, tool_type, nominal)
                 d_ref, _, _ = alignment_errors(surface, cmd.pose, tool_type, nominal)
                 log.time.append(t)
@@ -562,7 +501,7 @@ class ClosedLoop:
                 log.force_gt.append(float(contact.force_normal))
                 log.in_contact.append(bool(contact.in_contact))
                 log.contact_cmd.append(bool(cmd.contact_active) or d_ref <= loop.contact_cmd_distance)
-                log.stroke.append(strokes.stroke_id if strokes.in_stroke else -1)
+                log.stroke.append(segmenter.stroke)
                 log.stains_remaining.append(stains.n_remaining)
                 log.surface_distance.append(d)
                 log.ori_error.append(ori)
@@ -573,16 +512,11 @@ class ClosedLoop:
                 timer.add("viz", perf() - v0)
             if progress is not None and k % 1000 == 0:
                 progress(t)
-            if loop.stop_when_clean and stains.clean:
-                ended = "clean"
+            if stop is not None:
+                ended = stop
                 break
-            if loop.stop_on_unsafe and unsafe:
-                ended = "unsafe"
-                break
-            if getattr(method, "finished", False):
-                ended = "method_done"
-                break
-        strokes.finish(stains)
+        stains.end_stroke()
+        unsafe = [e.to_json() for e in safety.events]
         sim_time = (k + 1) * dt
         log.events.append({"t": sim_time, "event": f"end:{ended}"})
         if self.viewer is not None:
@@ -590,7 +524,7 @@ class ClosedLoop:
         return EpisodeResult(task=task.name, robot=self.robot.name, method=method.name, seed=seed, log=log,
                              stains=stains, sim_time=sim_time, wall_time=time.perf_counter() - wall0,
                              timing=timer.summary(), clean=bool(stains.clean), unsafe_events=unsafe,
-                             n_strokes=strokes.stroke_id + 1, disturbances=self.dist.as_dict(), surface=surface,
+                             n_strokes=segmenter.count, disturbances=self.dist.as_dict(), surface=surface,
                              time_budget=budget, ended=ended)
 
     def _infer(self, obs_hist: list[Any], t: float, k: int, timer: StageTimer, seed: int) -> tuple[Any, int]:
@@ -650,6 +584,31 @@ def world_stiffness(cmd: Command) -> np.ndarray | None:
     return np.concatenate([R2 @ K[:3], R2 @ K[3:]])
 
 
+def guard_joint_limits(ctrl: Any, tau: np.ndarray) -> np.ndarray:
+    """Clip the joint accelerations that ``tau`` (N m) produces to the controller's joint
+    position-viability and velocity bounds, then to the torque limits.
+
+    ``qdd = M^-1 (tau - h)`` is clipped component-wise to ``[lb, ub]`` of
+    ``ctrl.position_limit`` / ``ctrl.velocity_limit`` at the controller's current state and
+    mapped back, ``tau' = M qdd + h``. Leaves ``tau`` unchanged while no bound binds.
+    """
+    st = ctrl.state
+    dt = ctrl.dt
+    M, h = st.M, st.h
+    qdd = np.linalg.solve(M, np.asarray(tau, float) - h)
+    pb = ctrl.position_limit.compute_bounds(st, dt)
+    vb = ctrl.velocity_limit.compute_bounds(st, dt)
+    lb = np.maximum(pb.lower, vb.lower)
+    ub = np.minimum(pb.upper, vb.upper)
+    ok = lb <= ub
+    clipped = np.where(ok, np.clip(qdd, lb, ub), qdd)
+    if np.array_equal(clipped, qdd):
+        return tau
+    out = M @ clipped + h
+    lim = ctrl.robot.tau_max
+    return np.clip(out, -lim, lim)
+
+
 def estimated_normal_force(ctrl: Any, cmd: Command) -> float:
     """The controller's estimated normal force (N, >= 0) along the reference's normal (or -tool z)."""
     est = getattr(ctrl, "estimator", None)
@@ -660,17 +619,3 @@ def estimated_normal_force(ctrl: Any, cmd: Command) -> float:
         return max(0.0, float(est.normal_force(n)))
     except Exception:  # noqa: BLE001 - an estimator that is not ready yet reads as no force
         return 0.0
-
-
-def unsafe_event(contact: Any, plant: Any, robot: Any, task: Any, t: float) -> dict[str, Any] | None:
-    """Unsafe event at this tick: over-force, a robot link touching the surface, a joint at its limit."""
-    f = float(contact.force_normal)
-    if f > float(task.contact.over_force):
-        return {"kind": "over_force", "time": t, "detail": f"{f:.1f} N"}
-    if bool(getattr(contact, "non_tool_contact", False)):
-        return {"kind": "non_tool_contact", "time": t, "detail": "robot link touches the surface"}
-    q = plant.q
-    hit = np.flatnonzero((q <= robot.q_min + 1e-4) | (q >= robot.q_max - 1e-4))
-    if hit.size:
-        return {"kind": "joint_limit", "time": t, "detail": f"joint {int(hit[0])}"}
-    return None

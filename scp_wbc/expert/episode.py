@@ -103,7 +103,7 @@ class EpisodeConfig:
     lifting (not counted for success)."""
 
     images: bool = True
-    stain_every: int = 2
+    stain_every: int = 4
     torque_noise_std: float = 0.0
     time_budget: float | None = None
     extra_time: float = 0.0
@@ -269,7 +269,7 @@ def run_episode(task: Any, robot: Any, method: Method, *, seed: int, layout: lis
         if i % cfg.stain_every == 0:
             contact = plant.contact()
             stains.update(contact, T_tool, surface, task.tool, task.contact)
-            sid, new = segmenter.update(contact.in_contact, T_tool[:3, 3])
+            sid, new = segmenter.update(contact.in_contact, T_tool[:3, 3], t)
             if new:
                 stains.begin_stroke(sid)
             elif sid < 0:

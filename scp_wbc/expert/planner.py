@@ -34,10 +34,10 @@ class PlannerConfig:
     """
 
     speed: tuple[float, float] = (0.06, 0.15)
-    overlap: tuple[float, float] = (1.15, 1.7)
+    overlap: tuple[float, float] = (1.2, 1.8)
     p_along: float = 0.6
     direction_jitter_deg: float = 15.0
-    p_repeat: float = 0.25
+    p_repeat: float = 0.2
     lead: tuple[float, float] = (0.01, 0.03)
     lift_height: tuple[float, float] = (0.02, 0.04)
     cluster_gap: float = 0.05

@@ -32,7 +32,7 @@ class ExpertMethod(Method):
         from scp_wbc.expert.operator import ScriptedOperator
 
         self._loop = loop
-        self.operator = ScriptedOperator(loop.task, loop.plant.surface, stains, np.random.default_rng(seed),
+        self.operator = ScriptedOperator(loop.task, loop.plant.surface, stains, np.random.default_rng([seed, 0x5C5E]),
                                          dt=self.dt, config=self.config)
         self.operator.reset(loop.plant.tool_pose(), 0.0)
 

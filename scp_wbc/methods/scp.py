@@ -154,13 +154,13 @@ class SCPMethod(Method):
         self._prev_uv: np.ndarray | None = None
         self.correction = SurfaceCorrection()
         self._n_reg = 0
+        self._prev_map: Any = None
         if self.config.use_mapper:
-            try:
-                from scp_wbc.mapping import SimilarityMapper
-            except ImportError:
-                self._mapper = None
-            else:
-                self._mapper = _make_mapper(SimilarityMapper, self.surface, self.config.mapper)
+            from scp_wbc.mapping import MappingConfig, SimilarityMapper
+
+            opts = {"orientation": "prior" if self.config.orientation == "prior" else "predicted",
+                    **self.config.mapper}
+            self._mapper = SimilarityMapper(self.surface, MappingConfig(**opts))
 
     def attach(self, loop: Any, stains: Any, seed: int) -> None:
         """Reads the task's nominal blade angle (the tool's spec, not the world)."""
@@ -171,7 +171,7 @@ class SCPMethod(Method):
 
     def reset(self, obs0: Any, robot_state: RobotState, t: float = 0.0) -> None:
         super().reset(obs0, robot_state, t)
-        self._prev_uv = None
+        self._prev_map = None
         self.correction = SurfaceCorrection()
         self._n_reg = 0
 
@@ -180,17 +180,16 @@ class SCPMethod(Method):
         """Intents (N,3)/(N,4) -> mapped positions, quats, normals, contact weight (1 on S)."""
         cfg = self.config
         model = self.surface
-        proj = model.project(positions)
-        d = np.asarray(proj.distance, float)
-        on_surface = None
-        mapped = None
+        prior_q = None
         if self._mapper is not None:
-            mapped = _run_mapper(self._mapper, positions, quats, self._prev_uv)
-        if mapped is not None:
-            P, N, uv = mapped["positions"], mapped["normals"], mapped.get("uv")
+            res = self._mapper.map(positions, quats, previous=self._prev_map)
+            self._prev_map = res
+            P, N, d = res.positions, res.normals, np.asarray(res.surface_offset, float)
+            if cfg.orientation == "prior":
+                prior_q = res.quats
         else:
-            P, N, uv = np.asarray(proj.point, float), np.asarray(proj.normal, float), proj.uv
-        self._prev_uv = None if uv is None else np.asarray(uv)
+            proj = model.project(positions)
+            P, N, d = np.asarray(proj.point, float), np.asarray(proj.normal, float), np.asarray(proj.distance, float)
         P, N = self.correction.apply(model, P, N, positions)
         d0, d1 = cfg.free_distance
         w_free = _smoothstep((d - d0) / max(d1 - d0, 1e-9))
@@ -198,7 +197,7 @@ class SCPMethod(Method):
         if cfg.orientation == "aligned":
             q = aligned_quats(quats, N, self._tilt or 0.0)
         elif cfg.orientation == "prior":
-            q = model.orientation(P) if model.has_orientations else quats
+            q = prior_q if prior_q is not None else (model.orientation(P) if model.has_orientations else quats)
         else:
             q = quats
         on_surface = 1.0 - w_free
@@ -246,27 +245,3 @@ class SCPMethod(Method):
         seg.info["timing"] = {"mapping": t1 - t0, "dmp_fit": t2 - t1, "contact_frame": time.perf_counter() - t2}
         seg.info["correction"] = self.correction.coef.tolist()
         return self.queue(seg)
-
-
-def _make_mapper(cls: Any, surface: Any, options: dict[str, Any]) -> Any:
-    try:
-        return cls(surface, **options) if options else cls(surface)
-    except TypeError:
-        return None
-
-
-def _run_mapper(mapper: Any, positions: np.ndarray, quats: np.ndarray, prev_uv: np.ndarray | None
-                ) -> dict[str, np.ndarray] | None:
-    """Call the SimilarityMapper; returns positions/normals/uv or None if it cannot run."""
-    try:
-        res = mapper.map(positions, quats)
-    except (TypeError, ValueError):
-        return None
-    get = (lambda k: res.get(k)) if isinstance(res, dict) else (lambda k: getattr(res, k, None))
-    P = get("positions")
-    if P is None:
-        P = get("points")
-    N = get("normals")
-    if P is None or N is None:
-        return None
-    return {"positions": np.asarray(P, float), "normals": np.asarray(N, float), "uv": get("uv")}

@@ -29,6 +29,9 @@ from scp_wbc.sim.tools import blade_ends, mount_tool
 
 __all__ = ["ContactPoint", "ContactState", "DEFAULT_ARMATURE", "Plant", "PlantMismatch"]
 
+#: A sponge end "touches" when a contact lies in the outer 20 % of the pad's length (tool x).
+SPONGE_END_ZONE = 0.2
+
 #: Rotor inertia (kg m^2) per joint used when the robot model has none.
 DEFAULT_ARMATURE = 0.02
 
@@ -202,11 +205,8 @@ class Plant:
     def contact(self) -> ContactState:
         """Ground-truth tool-surface contact (see :class:`ContactState`)."""
         m, d = self.model, self.data
-        pts: list[ContactPoint] = []
-        total = np.zeros(3)
-        fn_sum = 0.0
+        rows = []  # (geom, position, force on the robot side, penetration)
         non_tool = False
-        end_hit = [False, False]
         for i in range(d.ncon):
             c = d.contact[i]
             g1, g2 = int(c.geom1), int(c.geom2)
@@ -215,36 +215,35 @@ class Plant:
             other = g2 if g1 == self._surface_geom else g1
             if other in self._robot_geoms:
                 non_tool = True
-            if other not in self._tool_geoms and other not in self._robot_geoms:
+            elif other not in self._tool_geoms:
                 continue
             mujoco.mj_contactForce(m, d, i, self._force_buf)
-            frame = c.frame.reshape(3, 3)
-            f_world = frame.T @ self._force_buf[:3]  # force on geom2 from geom1
-            f_robot = f_world if other == g2 else -f_world
-            pos = c.pos.copy()
+            f_world = c.frame.reshape(3, 3).T @ self._force_buf[:3]  # force on geom2 from geom1
+            rows.append((other, c.pos.copy(), f_world if other == g2 else -f_world, float(-c.dist)))
+        pts: list[ContactPoint] = []
+        if rows:
+            pos = np.array([r[1] for r in rows])
             x, y, _ = self.surface.project(pos)
-            n = self.surface.normal(x, y)
-            fn = float(f_robot @ n)
-            pts.append(ContactPoint(pos, f_robot, fn, m.geom(other).name, float(-c.dist)))
-            if other in self._tool_geoms:
-                total += f_robot
-                fn_sum += fn
-                if self._end_geoms is not None:
-                    if other == self._end_geoms[0]:
-                        end_hit[0] = True
-                    if other == self._end_geoms[1]:
-                        end_hit[1] = True
-        tool_pts = [p for p in pts if p.geom in self.info.tool_geoms]
-        if self._end_geoms is None and tool_pts:
+            normals = self.surface.normal(x, y).reshape(-1, 3)
+            for (g, p, f, pen), n in zip(rows, normals):
+                pts.append(ContactPoint(p, f, float(f @ n), m.geom(g).name, pen))
+        tool_rows = [(r, pt) for r, pt in zip(rows, pts) if r[0] in self._tool_geoms]
+        total = np.sum([pt.force_world for _, pt in tool_rows], axis=0) if tool_rows else np.zeros(3)
+        fn_sum = float(sum(pt.force_normal for _, pt in tool_rows))
+        tool_geoms_hit = {r[0] for r, _ in tool_rows}
+        if self._end_geoms is not None:
+            end_hit = [self._end_geoms[0] in tool_geoms_hit, self._end_geoms[1] in tool_geoms_hit]
+        elif tool_rows:
             T = self.tool_pose()
-            xs = np.array([(p.position - T[:3, 3]) @ T[:3, 0] for p in tool_pts])
-            half = blade_ends(self.task.tool)[1, 0]
-            zone = half * (1 - 2 * 0.2)
+            xs = np.array([(pt.position - T[:3, 3]) @ T[:3, 0] for _, pt in tool_rows])
+            zone = blade_ends(self.task.tool)[1, 0] * (1 - 2 * SPONGE_END_ZONE)
             end_hit = [bool(np.any(xs <= -zone)), bool(np.any(xs >= zone))]
+        else:
+            end_hit = [False, False]
         return ContactState(
             force_normal=max(fn_sum, 0.0), force_world=total,
-            points=np.array([p.position for p in tool_pts]).reshape(-1, 3),
-            in_contact=bool(tool_pts), ends_touching=(end_hit[0], end_hit[1]),
+            points=np.array([pt.position for _, pt in tool_rows]).reshape(-1, 3),
+            in_contact=bool(tool_rows), ends_touching=(bool(end_hit[0]), bool(end_hit[1])),
             non_tool_contact=non_tool, contacts=pts)
 
     # ---- disturbances -----------------------------------------------------------------------

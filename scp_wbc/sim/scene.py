@@ -19,9 +19,10 @@ import mujoco
 import numpy as np
 
 from scp_wbc.quaternion import quat_from_matrix
+from scp_wbc.sim.cameras import add_cameras
 from scp_wbc.sim.surfaces import PlaneSurface, Surface
 from scp_wbc.sim.task import TaskConfig
-from scp_wbc.sim.tools import ToolSpec, combine, tool_parts
+from scp_wbc.sim.tools import Part, ToolSpec, combine, tool_parts
 
 SURFACE_BIT = 1
 ROBOT_BIT = 2
@@ -57,22 +58,9 @@ class SceneInfo:
     tool_geoms: list[str] = field(default_factory=list)
     blade_end_geoms: tuple[str, str] | None = None
     compliance_joints: list[str] = field(default_factory=list)
+    tilt_joints: list[str] = field(default_factory=list)
     robot_bodies: list[str] = field(default_factory=list)
     texture_size: tuple[int, int] = (256, 256)
-
-
-def _look_at_quat(pos: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """MuJoCo camera quaternion (w,x,y,z) looking from ``pos`` at ``target`` (camera -z forward, +y up)."""
-    fwd = np.asarray(target, float) - np.asarray(pos, float)
-    fwd /= np.linalg.norm(fwd)
-    up = np.asarray(up, float)
-    if abs(fwd @ up) > 0.99:
-        up = np.array([1.0, 0.0, 0.0])
-    x = np.cross(fwd, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(x, fwd)
-    R = np.stack([x, y, -fwd], axis=1)
-    return quat_from_matrix(R)
 
 
 def _compose(T: np.ndarray, pos, quat) -> tuple[np.ndarray, np.ndarray]:
@@ -178,8 +166,6 @@ def _add_tool(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: ToolSpec, misma
     parts = tool_parts(tool)
     rigid = parts["rigid"]
     if mismatch.extra_tool_mass > 0:
-        from scp_wbc.sim.tools import Part
-
         rigid = rigid + [Part(mismatch.extra_tool_mass, np.asarray(mismatch.extra_tool_com, float), np.zeros(3))]
     r = combine(rigid)
     body = flange.add_body(name=TOOL_BODY, pos=[0, 0, 0], quat=[1, 0, 0, 0])
@@ -209,6 +195,18 @@ def _add_tool(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: ToolSpec, misma
         _set_coef(j, "stiffness", s.stiffness)
         _set_coef(j, "damping", s.damping)
         j.solref_limit = [0.004, 1.0]
+        joints = ["sponge_slide"]
+        if s.tilt_stiffness > 0:
+            # the foam lets the pad tilt to lie flat on the surface: rotational springs about the
+            # face centre with the stiffness of a uniform foam layer (k * side^2 / 12)
+            for axis, side, jname in (([1, 0, 0], s.size[1], "sponge_tilt_x"), ([0, 1, 0], s.size[0], "sponge_tilt_y")):
+                k_rot = s.tilt_stiffness * s.stiffness * side**2 / 12.0
+                h = pad.add_joint(name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis,
+                                  pos=[0, 0, L + s.thickness], range=[-0.35, 0.35],
+                                  limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+                _set_coef(h, "stiffness", k_rot)
+                _set_coef(h, "damping", 2.0 * np.sqrt(k_rot * max(p.inertia_diag[:2].max(), 1e-6)) * 2.0)
+                joints.append(jname)
         body_geom = pad.add_geom(name="sponge", type=mujoco.mjtGeom.mjGEOM_BOX,
                                  size=[s.size[0] / 2, s.size[1] / 2, s.thickness / 2],
                                  pos=[0, 0, L + s.thickness / 2], solref=list(s.solref), solimp=list(s.solimp),
@@ -217,6 +215,7 @@ def _add_tool(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: ToolSpec, misma
         body_geom.rgba = [0.95, 0.8, 0.2, 1]
         info.tool_geoms = ["sponge"]
         info.compliance_joints = ["sponge_slide"]
+        info.tilt_joints = joints[1:]
     else:
         q = tool.squeegee
         rad = q.blade_width / 2
@@ -248,29 +247,6 @@ def _add_tool(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: ToolSpec, misma
         info.tool_geoms = names
         info.blade_end_geoms = (names[0], names[-1])
     body.add_site(name=TOOL_SITE, pos=[0, 0, tool.length], size=[0.004, 0, 0], rgba=[0, 1, 0, 1], group=4)
-
-
-def _add_cameras(spec: mujoco.MjSpec, flange: mujoco.MjsBody, surface: Surface, task: TaskConfig) -> None:
-    fovy = task.cameras.fovy_deg
-    tool = task.tool
-    # wrist: on the flange, beside the handle, looking along the tool towards the contact point
-    wrist_pos = np.array([0.0, -0.09, 0.0])
-    target = np.array([0.0, 0.0, tool.length + 0.03])
-    flange.add_camera(name="wrist", pos=wrist_pos, quat=_look_at_quat(wrist_pos, target, up=(1.0, 0.0, 0.0)),
-                      fovy=fovy + 20.0)
-    c = surface.point(0.0, 0.0)
-    n = surface.normal(0.0, 0.0)
-    a, b = surface.size
-    dist = 1.1 * max(a, b) / np.tan(np.radians(fovy) / 2)
-    # front: over the robot's shoulder, facing the surface's free side
-    front_dir = 0.6 * n + np.array([-0.3, 0.55, 0.5])
-    front_dir /= np.linalg.norm(front_dir)
-    front_pos = c + dist * front_dir
-    spec.worldbody.add_camera(name="front", pos=front_pos, quat=_look_at_quat(front_pos, c + [0, 0, 0.05]), fovy=fovy)
-    side_dir = 0.45 * n + np.array([0.0, -1.0, 0.35])
-    side_dir /= np.linalg.norm(side_dir)
-    side_pos = c + dist * side_dir
-    spec.worldbody.add_camera(name="side", pos=side_pos, quat=_look_at_quat(side_pos, c + [-0.1, 0, 0.05]), fovy=fovy)
 
 
 def build_spec(robot, task: TaskConfig, surface: Surface, *, dt: float = 1e-3,
@@ -336,16 +312,15 @@ def build_spec(robot, task: TaskConfig, surface: Surface, *, dt: float = 1e-3,
         raise ValueError(f"robot '{robot.name}': flange frame '{robot.flange_frame}' is not a body of the MuJoCo model")
     _add_tool(spec, flange, task.tool, mismatch, info)
     _add_surface(spec, surface, task, texture_size)
-    _add_cameras(spec, flange, surface, task)
+    add_cameras(spec, flange, surface, task)
 
     spec.worldbody.add_light(name="key", pos=[0.2, -0.4, 2.5], dir=[0.1, 0.2, -1.0],
                              diffuse=[0.7, 0.7, 0.7], specular=[0.2, 0.2, 0.2], castshadow=False)
     spec.worldbody.add_light(name="fill", pos=[1.5, 1.0, 1.5], dir=[-1.0, -0.6, -0.8],
                              diffuse=[0.35, 0.35, 0.35], castshadow=False)
-    floor_tex = spec.add_texture(name="floor_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
+    spec.add_texture(name="floor_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
                                  builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=64, height=64,
                                  rgb1=[0.55, 0.55, 0.58], rgb2=[0.45, 0.45, 0.48])
-    _ = floor_tex
     fm = spec.add_material(name="floor_mat", texrepeat=[8, 8])
     fm.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_tex"
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05], contype=0,

@@ -471,6 +471,8 @@ class StainField:
         stroke in ``wipe_count`` whenever the tool is in contact during a stroke started with
         :meth:`begin_stroke`, valid or not.
         """
+        if not bool(getattr(contact, "in_contact", False)):
+            return 0
         fp = tool_footprint(tool_spec, self.cell_size)
         mask, (si, sj), d, n = self.footprint_mask(tool_pose, surface, fp)
         if not mask.any():
@@ -583,29 +585,36 @@ class SafetyMonitor:
 class StrokeSegmenter:
     """Splits the tool motion into wiping strokes (passes), online, for any method.
 
-    A stroke starts when the tool touches the surface and ends when contact is lost or the
-    tangential motion reverses: once the tool has moved ``min_travel`` m from the stroke start,
-    a later displacement of ``min_travel`` m whose direction makes more than 90 deg with the
-    stroke's start-to-now direction starts a new stroke. ``stroke`` is the current stroke id
-    (-1 when not in contact); ids increase from 0.
+    A stroke starts when the tool touches the surface and ends when contact has been lost for
+    more than ``loss_time`` s or when the tangential motion reverses: once the tool has moved
+    ``min_travel`` m from the stroke start, a later displacement of ``min_travel`` m whose
+    direction makes more than 90 deg with the stroke's start-to-now direction starts a new
+    stroke. ``stroke`` is the current stroke id (-1 when not in contact); ids increase from 0.
     """
 
-    def __init__(self, min_travel: float = 0.01):
+    def __init__(self, min_travel: float = 0.01, loss_time: float = 0.05):
         self.min_travel = float(min_travel)
-        self.stroke = -1
-        self.count = 0
-        self._start: np.ndarray | None = None
-        self._anchor: np.ndarray | None = None
+        self.loss_time = float(loss_time)
+        self.reset()
 
     def reset(self) -> None:
-        self.stroke, self.count, self._start, self._anchor = -1, 0, None, None
+        self.stroke, self.count = -1, 0
+        self._start: np.ndarray | None = None
+        self._anchor: np.ndarray | None = None
+        self._lost_since: float | None = None
 
-    def update(self, in_contact: bool, point: np.ndarray) -> tuple[int, bool]:
-        """Feed the tool point (world, m) and contact flag; returns ``(stroke id, new stroke?)``."""
+    def update(self, in_contact: bool, point: np.ndarray, t: float) -> tuple[int, bool]:
+        """Feed the contact flag, the tool point (world, m) and the time (s); returns
+        ``(stroke id, started a new stroke?)``. The id stays valid through short contact gaps."""
         p = np.asarray(point, float)
         if not in_contact:
-            self.stroke, self._start, self._anchor = -1, None, None
-            return -1, False
+            if self.stroke >= 0:
+                if self._lost_since is None:
+                    self._lost_since = float(t)
+                elif t - self._lost_since > self.loss_time:
+                    self.stroke, self._start, self._anchor, self._lost_since = -1, None, None, None
+            return self.stroke, False
+        self._lost_since = None
         if self.stroke < 0:
             return self._new(p), True
         if np.linalg.norm(p - self._anchor) >= self.min_travel:

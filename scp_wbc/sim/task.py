@@ -74,7 +74,7 @@ class EpisodeSpec:
         check_range(source, "episode.record_hz", self.record_hz, 0.1, 1000.0)
 
 
-CAMERA_NAMES = ("wrist", "front", "side")
+from scp_wbc.sim.cameras import CAMERA_NAMES  # noqa: E402
 
 
 @dataclass

@@ -38,10 +38,12 @@ class SpongeSpec:
     damping: float = 12.0
     preload: float = 0.5
     travel: float = 0.02
+    tilt_stiffness: float = 1.0
     solref: tuple[float, float] = (0.004, 1.0)
     solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
 
     def validate(self, source: str) -> None:
+        check_range(source, "tool.sponge.tilt_stiffness", self.tilt_stiffness, 0.0, 100.0)
         for i, s in enumerate(self.size):
             check_range(source, f"tool.sponge.size[{i}]", s, 0.01, 0.5)
         check_range(source, "tool.sponge.thickness", self.thickness, 0.005, 0.2)

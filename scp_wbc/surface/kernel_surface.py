@@ -37,18 +37,42 @@ class KernelSurface:
         total = np.maximum(total, 1e-300)
         return d, psi, total
 
-    def evaluate(self, uv: np.ndarray, grad: bool = False):
-        """S at (u, v) (..., 2) -> (...,) m; with ``grad`` also (dS/du, dS/dv) (..., 2)."""
+    def evaluate(self, uv: np.ndarray, grad: bool = False, hessian: bool = False):
+        """S at (u, v) (..., 2) -> (...,) m; with ``grad`` also (dS/du, dS/dv) (..., 2); with
+        ``hessian`` also the second derivatives (..., 2, 2) (all analytic)."""
         uv = np.asarray(uv, float)
-        d, psi, total = self._basis(uv)
-        m = self.weights + np.einsum("...kc,kc->...k", d, self.slopes)
-        S = np.einsum("...k,...k->...", psi, m) / total
-        if not grad:
+        u = uv[..., 0:1]
+        v = uv[..., 1:2]
+        du = u - self.centres[:, 0]  # (..., K)
+        dv = v - self.centres[:, 1]
+        h = self.bandwidth
+        psi = np.exp(-h * (du * du + dv * dv))
+        B = np.maximum(psi.sum(axis=-1), 1e-300)
+        au, av = self.slopes[:, 0], self.slopes[:, 1]
+        m = self.weights + du * au + dv * av
+        S = (psi * m).sum(axis=-1) / B
+        if not (grad or hessian):
             return S
-        # dpsi/duv = -2 h d psi ; dS = [sum dpsi (m - S) + sum psi a] / sum psi
-        dpsi = (-2.0 * self.bandwidth)[:, None] * d * psi[..., None]
-        g = np.einsum("...kc,...k->...c", dpsi, m - S[..., None]) + np.einsum("...k,kc->...c", psi, self.slopes)
-        return S, g / total[..., None]
+        # psi_u = -2 h du psi ; S_u = sum(psi_u (m - S) + psi a_u) / B
+        q = (-2.0 * h) * psi * (m - S[..., None])
+        Su = ((q * du).sum(axis=-1) + psi @ au) / B
+        Sv = ((q * dv).sum(axis=-1) + psi @ av) / B
+        g = np.stack([Su, Sv], axis=-1)
+        if not hessian:
+            return S, g
+        # with A = sum psi m: S_ab = (A_ab - S_a B_b - S_b B_a - S B_ab) / B
+        #                          = sum(psi_ab (m - S) + psi_a (a_b - S_b) + psi_b (a_a - S_a)) / B
+        r = m - S[..., None]
+        pu = (-2.0 * h) * du * psi
+        pv = (-2.0 * h) * dv * psi
+        puu = ((4.0 * h * h) * du * du - 2.0 * h) * psi
+        pvv = ((4.0 * h * h) * dv * dv - 2.0 * h) * psi
+        puv = (4.0 * h * h) * du * dv * psi
+        Suu = ((puu * r).sum(-1) + 2.0 * (pu * (au - Su[..., None])).sum(-1)) / B
+        Svv = ((pvv * r).sum(-1) + 2.0 * (pv * (av - Sv[..., None])).sum(-1)) / B
+        Suv = ((puv * r).sum(-1) + (pu * (av - Sv[..., None])).sum(-1) + (pv * (au - Su[..., None])).sum(-1)) / B
+        H = np.stack([np.stack([Suu, Suv], -1), np.stack([Suv, Svv], -1)], -2)
+        return S, g, H
 
     def design(self, uv: np.ndarray, local_model: str) -> np.ndarray:
         """Design matrix of the normalised blend: (Q, K) constant or (Q, 3K) linear models."""

@@ -76,7 +76,8 @@ class SurfaceConfig:
 @dataclass
 class Projection:
     """Closest points on S: (u, v) (..., 2), point (..., 3), normal (..., 3), signed distance (...,)
-    (m, + on the free side), ``in_domain`` (...,) bool and Gauss-Newton ``iterations``."""
+    (m, + on the free side), ``in_domain`` (...,) bool, Newton ``iterations`` and the tangent
+    ``frame`` (..., 3, 3) at the closest point."""
 
     uv: np.ndarray
     point: np.ndarray
@@ -84,6 +85,7 @@ class Projection:
     distance: np.ndarray
     in_domain: np.ndarray
     iterations: int
+    frame: np.ndarray | None = None
 
 
 @dataclass
@@ -210,30 +212,54 @@ class SurfaceModel:
         return inside
 
     # ---- projection ----------------------------------------------------------------------------
-    def project(self, p: np.ndarray, uv0: np.ndarray | None = None) -> Projection:
-        """Closest point(s) on S of world point(s) ``p`` (..., 3) by Gauss-Newton in (u, v).
+    def geometry(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Point (..., 3), dP/d(u, v) (..., 3, 2), normal (..., 3) and tangent frame (..., 3, 3)
+        from one kernel evaluation."""
+        uv = np.asarray(uv, float)
+        S, g = self.height_grad(uv)
+        ax, sc = self.frame.axes, self.frame.scale
+        P = self.frame.to_world(uv[..., 0], uv[..., 1], S)
+        Ju = sc[0] * ax[:, 0] + g[..., :1] * ax[:, 2]
+        Jv = sc[1] * ax[:, 1] + g[..., 1:] * ax[:, 2]
+        n = np.cross(Ju, Jv)
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        tx = Ju / np.linalg.norm(Ju, axis=-1, keepdims=True)
+        return P, np.stack([Ju, Jv], axis=-1), n, np.stack([tx, np.cross(n, tx), n], axis=-1)
 
-        Minimises ``||P(u, v) - p||^2`` from ``uv0`` (default: eq. uvparam of ``p``). At the
-        solution ``p - P`` is along the normal; the signed distance is ``n^T (p - P)``.
+    def project(self, p: np.ndarray, uv0: np.ndarray | None = None) -> Projection:
+        """Closest point(s) on S of world point(s) ``p`` (..., 3) in (u, v).
+
+        Minimises ``||P(u, v) - p||^2`` from ``uv0`` (default: eq. uvparam of ``p``) by Newton
+        steps with the analytic Hessian of S (Gauss-Newton where that Hessian is not positive
+        definite). At the solution ``p - P`` is along the normal; the signed distance is
+        ``n^T (p - P)``.
         """
         p = np.asarray(p, float)
         if not np.all(np.isfinite(p)):
             raise ValueError("project: point(s) contain NaN or inf")
         uv = self.to_uv(p) if uv0 is None else np.array(uv0, float, copy=True)
+        ax, sc = self.frame.axes, self.frame.scale
         it = 0
         for it in range(1, self.config.projection_iterations + 1):
-            P, J = self.point_jacobian(uv)
+            S, g, Hs = self.kernels.evaluate(uv, hessian=True)
+            P = self.frame.to_world(uv[..., 0], uv[..., 1], S)
+            Ju = sc[0] * ax[:, 0] + g[..., :1] * ax[:, 2]
+            Jv = sc[1] * ax[:, 1] + g[..., 1:] * ax[:, 2]
+            J = np.stack([Ju, Jv], axis=-1)
             r = P - p
             JtJ = np.einsum("...ca,...cb->...ab", J, J)
             Jtr = np.einsum("...ca,...c->...a", J, r)
-            step = -np.linalg.solve(JtJ, Jtr[..., None])[..., 0]
+            H = JtJ + (r @ ax[:, 2])[..., None, None] * Hs
+            det = H[..., 0, 0] * H[..., 1, 1] - H[..., 0, 1] * H[..., 1, 0]
+            pd = (H[..., 0, 0] > 0) & (det > 1e-12 * np.einsum("...aa->...", JtJ) ** 2)
+            H = np.where(pd[..., None, None], H, JtJ)
+            step = -np.linalg.solve(H, Jtr[..., None])[..., 0]
             uv = uv + step
             if np.max(np.abs(step)) < self.config.projection_tol:
                 break
-        P = self.point(uv)
-        n = self.normal(uv)
+        P, _, n, F = self.geometry(uv)
         dist = np.sum((p - P) * n, axis=-1)
-        return Projection(uv, P, n, dist, self.check_domain(uv), it)
+        return Projection(uv, P, n, dist, self.check_domain(uv), it, F)
 
     # ---- orientation prior ---------------------------------------------------------------------
     @property

@@ -184,3 +184,50 @@ def replay_log(scene: MeshcatScene, times: np.ndarray, q: np.ndarray, path: str 
                     kw[key] = seq[i]
         rec.record(float(t), q[i], **kw)
     return rec.export_html(path)
+
+
+def stain_removal_times(stains: Any, surface: Any, times: np.ndarray, tool_pos: np.ndarray,
+                        stroke_id: np.ndarray) -> np.ndarray:
+    """(nx, ny) time (s) at which each cell was wiped, inf for cells never wiped.
+
+    Uses ``stains.removed_by`` (the stroke that removed each cell): the cell disappears at the
+    sample of that stroke where the tool passed closest to it (surface-local distance)."""
+    from scipy.spatial import cKDTree
+
+    removed_by = np.asarray(stains.removed_by)
+    out = np.full(removed_by.shape, np.inf)
+    local = np.asarray(surface.to_local(np.asarray(tool_pos, float)), float)[..., :2]
+    stroke_id = np.asarray(stroke_id)
+    for s in np.unique(removed_by[removed_by >= 0]):
+        samples = np.nonzero(stroke_id == s)[0]
+        ii, jj = np.nonzero(removed_by == s)
+        if len(samples) == 0:
+            out[ii, jj] = times[0]
+            continue
+        _, nearest = cKDTree(local[samples]).query(np.stack([stains.xs[ii], stains.ys[jj]], axis=1))
+        out[ii, jj] = np.asarray(times)[samples[nearest]]
+    return out
+
+
+def replay_run_log(scene: MeshcatScene, log: Any, path: str | Path, *, stains: Any = None,
+                   fps: float = 30.0) -> Path:
+    """Write the HTML replay of a :class:`scp_wbc.eval.log.RunLog` (robot motion, estimated normal
+    force along the tool's approach axis, and, with the episode's final ``StainField``, the stains
+    disappearing as they were wiped). ``scene`` must show the log's robot and task surface."""
+    from scp_wbc.quaternion import quat_to_matrix
+
+    times = np.asarray(log.time, float)
+    removal = None
+    if stains is not None:
+        if scene.stains is None:
+            scene.set_stains(stains)
+        removal = stain_removal_times(stains, scene.surface, times, log.tool_pos, log.stroke_id)
+    rec = ReplayRecorder(scene, fps)
+    z = quat_to_matrix(np.asarray(log.tool_quat, float))[..., :, 2]
+    for i, t in enumerate(times):
+        if rec.frames and t - rec.frames[-1].t < 1.0 / rec.fps - 1e-9 and i != len(times) - 1:
+            continue
+        dirty = None if removal is None else (np.asarray(stains.initial, bool) & (removal > t))
+        rec.record(float(t), log.q[i], dirty=dirty, force_origin=log.tool_pos[i],
+                   force=-float(log.force_est[i]) * z[i])
+    return rec.export_html(path)

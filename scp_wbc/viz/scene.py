@@ -5,8 +5,7 @@ so the camera looks at a chosen world point (meshcat's orbit camera always looks
 origin), so node poses below the root are world poses.
 
 The robot is drawn with Pinocchio's ``MeshcatVisualizer`` from the robot's resolved URDF,
-built on the robot's own Pinocchio model (its base pose is baked into the model; geometry
-fixed to the base link is moved by the same pose here).
+built on the robot's own Pinocchio model (whose joint and link frames carry the base pose).
 """
 
 from __future__ import annotations
@@ -73,16 +72,13 @@ def y_axis_to(direction: np.ndarray) -> np.ndarray:
 
 
 def robot_visual_model(robot: RobotModel):
-    """Pinocchio visual GeometryModel of the robot's resolved URDF on ``robot.model``, with geometry
-    fixed to the base link moved by ``robot.base_pose``."""
+    """Pinocchio visual GeometryModel of the robot's resolved URDF built on ``robot.model``.
+
+    Geometry is placed through the model's link frames, which already carry ``robot.base_pose``
+    (also for the links fixed to the base), so the drawing matches the controller's kinematics."""
     import pinocchio as pin
 
-    geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL)
-    base = pin.SE3(np.asarray(robot.base_pose)[:3, :3], np.asarray(robot.base_pose)[:3, 3])
-    for g in geom.geometryObjects:
-        if g.parentJoint == 0:
-            g.placement = base * g.placement
-    return geom
+    return pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL)
 
 
 class StainTiles:

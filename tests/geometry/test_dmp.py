@@ -75,11 +75,12 @@ def test_converges_to_goal_from_a_perturbed_start():
 
 
 def test_segment_junction_has_no_velocity_jump():
-    p, q = stroke(32, length=0.4)
+    # intents at 10 Hz of a 0.15 m/s stroke (1.5 cm apart); segments of 16, executed for 8 steps
     speed = 0.15
+    p, q = stroke(32, length=31 * 0.015, amp=0.01)
     first = PoseDMP().fit(p[:16], q[:16])
-    old = first.plan(PathSpeedProfile.constant(speed, 0.8, start_speed=0.0))
-    t_sw = 0.4
+    old = first.plan(PathSpeedProfile.constant(speed, 1.2))
+    t_sw = 0.8
     state = old.state_at(t_sw)
     rng = np.random.default_rng(0)
     nxt_p = p[8:24] + rng.normal(scale=1e-3, size=(16, 3))  # next intents, not on the old path
@@ -110,7 +111,7 @@ def test_accelerations_bounded_for_random_intents(seed):
     direction /= np.linalg.norm(direction)
     base = np.linspace(0, 0.16, 16)[:, None] * direction
     p = base + rng.normal(scale=2e-3, size=(16, 3))
-    q = Q.normalize(np.array([1.0, 0, 0, 0]) + rng.normal(scale=0.02, size=(16, 4)))
+    q = Q.normalize(np.array([1.0, 0, 0, 0]) + rng.normal(scale=0.005, size=(16, 4)))  # ~0.6 deg jitter
     dmp = PoseDMP().fit(p, q)
     start = PoseState(p[0] + rng.normal(scale=2e-3, size=3), q[0], 0.1 * direction + rng.normal(scale=0.02, size=3),
                       rng.normal(scale=0.1, size=3))
@@ -119,7 +120,7 @@ def test_accelerations_bounded_for_random_intents(seed):
     alpha = np.linalg.norm(tr.angular_acceleration, axis=1)
     assert np.all(np.isfinite(tr.accel))
     assert acc.max() < 5.0, acc.max()
-    assert alpha.max() < 50.0, alpha.max()
+    assert alpha.max() < 20.0, alpha.max()
     # the twist is the derivative of the pose (within the interpolation error)
     dt = tr.t[1] - tr.t[0]
     fd = np.diff(tr.position, axis=0) / dt
@@ -183,3 +184,22 @@ def test_bad_inputs():
     a = PoseDMP().fit(p, q).plan(PathSpeedProfile.constant(0.2, 0.5))
     b = PoseDMP().fit(p, 3.0 * q).plan(PathSpeedProfile.constant(0.2, 0.5))
     assert np.allclose(a.quat, b.quat)
+
+
+def test_next_segment_chains_a_stroke():
+    from scp_wbc.dmp import next_segment
+
+    speed = 0.15
+    p, q = stroke(48, length=47 * 0.015, amp=0.01)
+    ref = next_segment(None, 0.0, p[:16], q[:16], 1.2, speed=speed)
+    for k, t_sw in ((8, 0.8), (16, 1.6), (24, 2.4)):
+        ref = next_segment(ref, t_sw, p[k:k + 16], q[k:k + 16], 1.2, speed=speed, blend=0.05)
+    dt = np.diff(ref.t)
+    assert np.allclose(dt, 1e-3)
+    dv = np.linalg.norm(np.diff(ref.velocity, axis=0), axis=1)
+    for t_sw in (0.8, 1.6, 2.4):  # no velocity jump across any junction
+        k = ref.index_at(t_sw)
+        assert dv[k - 2:k + 2].max() < 0.01 * speed
+    # the reference stays on the demonstrated stroke
+    dist, _ = cKDTree(stroke(4000, length=47 * 0.015, amp=0.01)[0]).query(ref.position)
+    assert dist.max() < 1e-3

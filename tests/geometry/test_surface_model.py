@@ -158,3 +158,36 @@ def test_non_unit_quaternions_are_normalised():
     b = SurfaceModel.fit(p, q * scale)
     x = p[:10]
     assert np.all(Q.distance(a.orientation(x), b.orientation(x)) < 1e-9)
+
+
+def test_analytic_hessian_and_geometry(fitted):
+    _, model = fitted("windscreen")
+    rng = np.random.default_rng(12)
+    uv = rng.uniform(-0.9, 0.9, size=(40, 2))
+    S, g, H = model.kernels.evaluate(uv, hessian=True)
+    eps = 1e-6
+    for c in range(2):
+        du = np.zeros(2)
+        du[c] = eps
+        _, gp = model.height_grad(uv + du)
+        _, gm = model.height_grad(uv - du)
+        assert np.allclose(H[:, :, c], (gp - gm) / (2 * eps), atol=1e-6 * max(1.0, np.abs(H).max()))
+    assert np.allclose(H, np.swapaxes(H, 1, 2))
+    P, J, n, F = model.geometry(uv)
+    assert np.allclose(P, model.point(uv))
+    assert np.allclose(n, model.normal(uv))
+    assert np.allclose(F, model.tangent_frame(uv))
+    assert np.allclose(J, model.point_jacobian(uv)[1])
+
+
+def test_projection_converges_from_far_offsets(fitted):
+    truth, model = fitted("bumps")
+    rng = np.random.default_rng(13)
+    x = rng.uniform(-0.2, 0.2, 200)
+    y = rng.uniform(-0.15, 0.15, 200)
+    p = truth.point(x, y) + rng.uniform(-0.05, 0.05, (200, 1)) * truth.normal(x, y)
+    proj = model.project(p)
+    _, J = model.point_jacobian(proj.uv)
+    # first-order optimality: the offset is orthogonal to both tangents
+    r = p - proj.point
+    assert np.abs(np.einsum("kc,kca->ka", r, J)).max() < 1e-9

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import ik, press, tool_target_on_surface
+from sim_helpers import ik, press, tool_target_on_surface
 
 from scp_wbc.robot import load_robot
 from scp_wbc.sim.plant import Plant, PlantMismatch
@@ -177,3 +177,95 @@ def test_cameras_render_non_constant_images_and_show_stains(iiwa, whiteboard):
     with pytest.raises(ValueError, match="uint8"):
         plant.set_stain_texture(np.zeros((3, 3, 3), np.uint8))
     plant.close()
+
+
+@pytest.mark.parametrize("name", ["freeform", "windscreen"])
+def test_collision_height_field_matches_the_surface(iiwa, name):
+    """Rays cast along -n onto the MuJoCo hfield hit the analytic surface (rows/columns not swapped)."""
+    import mujoco
+
+    plant = Plant(iiwa, load_task(name))
+    surf, m, d = plant.surface, plant.model, plant.data
+    gid = m.geom("surface_collision").id
+    rng = np.random.default_rng(5)
+    a, b = surf.size
+    geomid = np.array([-1], dtype=np.int32)
+    for x, y in zip(rng.uniform(-0.4 * a, 0.4 * a, 40), rng.uniform(-0.4 * b, 0.4 * b, 40)):
+        p = surf.point(x, y)
+        n = surf.normal(x, y)
+        start = p + 0.1 * n
+        groups = np.array([0, 0, 0, 1, 0, 0], np.uint8)  # the collision geom's group only
+        dist = mujoco.mj_ray(m, d, start, -n, groups, 1, -1, geomid)
+        assert geomid[0] == gid
+        # piecewise-linear hfield on a 1 cm grid: sub-millimetre agreement
+        assert dist == pytest.approx(0.1, abs=5e-4)
+
+
+def test_robot_link_touching_the_surface_is_reported(iiwa):
+    task = load_task("whiteboard")
+    task.surface.pose.xyz = (0.3, 0.0, 0.6)  # a board through the arm at its home pose
+    task.surface.size = (0.8, 0.8)
+    plant = Plant(iiwa, task)
+    plant.reset(iiwa.q_home)
+    plant.step(iiwa.gravity(iiwa.q_home))
+    state = plant.contact()
+    assert state.non_tool_contact
+    far = Plant(iiwa, load_task("whiteboard"))
+    far.reset(iiwa.q_home)
+    far.step(iiwa.gravity(iiwa.q_home))
+    assert not far.contact().non_tool_contact
+
+
+@pytest.mark.parametrize("name", ["whiteboard", "windscreen"])
+def test_sliding_contact_stays_closed_and_uniform(iiwa, name):
+    """Wiping strokes at 1 kHz: the contact neither chatters open nor blows up."""
+    from scp_wbc.robot.ik import solve_pose_ik, surface_tool_pose
+    from scp_wbc.sim.contact import press_torque
+
+    task = load_task(name)
+    plant = Plant(iiwa, task)
+    surf = plant.surface
+    plant.reset(solve_pose_ik(iiwa, surface_tool_pose(surf, -0.05, 0.0, 0.0), iiwa.q_home).q)
+    forces, uniform = [], []
+    for k in range(3000):
+        t = k * plant.dt
+        target = surface_tool_pose(surf, -0.05 + 0.05 * np.sin(0.8 * t), 0.1 * np.sin(1.3 * t), 0.0)
+        plant.step(press_torque(iiwa, plant.q, plant.dq, target, 10.0))
+        if k >= 1000 and k % 5 == 0:
+            state = plant.contact()
+            forces.append(state.force_normal)
+            uniform.append(state.uniform)
+    forces = np.array(forces)
+    assert forces.min() > 2.0 and forces.max() < 25.0
+    assert abs(forces.mean() - 10.0) < 3.0  # the simple press law is not a force controller
+    assert np.mean(uniform) > 0.9
+    assert np.abs(plant.dq).max() < 1.0
+
+
+def test_a_users_cad_mesh_becomes_the_collision_surface(iiwa, tmp_path):
+    """An OBJ in millimetres, placed by a pose, is what the tool touches."""
+    import mujoco
+    import yaml
+
+    from scp_wbc.paths import tasks_dir
+    from scp_wbc.sim.surfaces import surface_from_dict, write_obj
+
+    ref = surface_from_dict({"type": "bumps", "size": [0.3, 0.36]})
+    V, F = ref.mesh(0.005)
+    write_obj(tmp_path / "part.obj", V * 1000.0, F)
+    data = yaml.safe_load((tasks_dir() / "freeform.yaml").read_text())
+    data["surface"] = {"type": "mesh", "path": "part.obj", "params": {"scale": 0.001},
+                       "pose": {"xyz": [0.6, 0.0, 0.18], "rpy_deg": [0.0, 0.0, 90.0]}}
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump(data))
+    task = load_task(tmp_path / "mine.yaml")
+    plant = Plant(iiwa, task)
+    surf, m, d = plant.surface, plant.model, plant.data
+    ref.pose = surf.pose
+    groups = np.array([0, 0, 0, 1, 0, 0], np.uint8)
+    geomid = np.array([-1], dtype=np.int32)
+    for x, y in [(0.0, 0.0), (0.1, -0.12), (-0.12, 0.1), (-0.08, -0.1)]:
+        p, n = ref.point(x, y), ref.normal(x, y)
+        dist = mujoco.mj_ray(m, d, p + 0.1 * n, -n, groups, 1, -1, geomid)
+        assert geomid[0] == m.geom("surface_collision").id
+        assert dist == pytest.approx(0.1, abs=1e-3)
+    assert plant.render("side").std() > 5.0

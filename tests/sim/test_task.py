@@ -22,14 +22,30 @@ def test_shipped_tasks_load_with_typed_sections(name):
     assert type(task.stains).__name__ == "StainSpec"
     surf = task.make_surface()
     c = surf.point(0.0, 0.0)
-    # in front of the robot, within the arm's reach from the shoulder (0, 0, 0.36)
-    assert 0.35 < c[0] < 0.75 and abs(c[1]) < 0.1
-    corners = surf.point(np.array([-1, 1, -1, 1]) * surf.size[0] / 2, np.array([-1, -1, 1, 1]) * surf.size[1] / 2)
-    wrist = corners + (task.tool.length + 0.126) * surf.normal(
-        np.array([-1, 1, -1, 1]) * surf.size[0] / 2, np.array([-1, -1, 1, 1]) * surf.size[1] / 2)
-    assert np.all(np.linalg.norm(wrist - [0, 0, 0.36], axis=1) < 0.80)
-    # normal faces the robot side / up
-    assert surf.normal(0.0, 0.0)[2] > 0.5
+    assert 0.45 < c[0] < 0.8 and abs(c[1]) < 0.1  # in front of the robot
+    assert surf.normal(0.0, 0.0)[2] > 0.5  # facing up / towards the robot
+
+
+@pytest.mark.parametrize("robot_name,name", [("iiwa14", "whiteboard"), ("iiwa14", "freeform"),
+                                             ("iiwa14", "windscreen"), ("panda", "whiteboard")])
+def test_task_region_is_reachable(robot_name, name):
+    from scp_wbc.robot import load_robot
+    from scp_wbc.robot.ik import solve_pose_ik, surface_tool_pose, task_tilt_deg
+    from scp_wbc.sim.tools import mount_tool
+
+    robot = load_robot(robot_name)
+    task = load_task(name)
+    mount_tool(robot, task.tool)
+    surf = task.make_surface(robot.base_pose)
+    a, b = surf.size
+    misses = []
+    for x in np.linspace(-a / 2 + 0.05, a / 2 - 0.05, 3):
+        for y in np.linspace(-b / 2 + 0.05, b / 2 - 0.05, 3):
+            res = solve_pose_ik(robot, surface_tool_pose(surf, x, y, 0.0, task_tilt_deg(task)), robot.q_home,
+                                restarts=5)
+            if not res.success:
+                misses.append((round(x, 3), round(y, 3)))
+    assert not misses
 
 
 def test_round_trip_through_to_dict(tmp_path):

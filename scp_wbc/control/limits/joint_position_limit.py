@@ -15,6 +15,10 @@ class JointPositionLimit(Limit):
     deceleration ``a_b = brake_fraction * a_max``, the velocity after one period must still allow a
     stop: ``dq + dt qdd <= sqrt(2 a_b max(d - dt dq, 0))``; and the next position must stay inside:
     ``qdd <= (d - dt dq) / dt^2`` (semi-implicit Euler step). The lower limit is mirrored. Box bounds on qdd (rad/s^2).
+
+    A joint already inside the margin (or beyond the limit) is never asked to decelerate harder
+    than ``a_max``: the upper bound is at least ``-a_max`` (lower bound at most ``+a_max``), so the
+    bounds stay achievable and the joint is pushed back out.
     """
 
     name = "position"
@@ -24,6 +28,7 @@ class JointPositionLimit(Limit):
         self.q_lo = np.asarray(q_min, float) + margin
         self.q_hi = np.asarray(q_max, float) - margin
         self.a_brake = brake_fraction * np.asarray(a_max, float)
+        self.a_max = np.asarray(a_max, float)
 
     def compute_bounds(self, state: RobotState, dt: float, bias: np.ndarray | None = None) -> Bounds:
         q, dq = state.q, state.dq
@@ -32,6 +37,8 @@ class JointPositionLimit(Limit):
         two_ab = 2.0 * self.a_brake
         upper = np.minimum((np.sqrt(two_ab * np.maximum(d_up, 0.0)) - dq) / dt, d_up / dt**2)
         lower = np.maximum((-np.sqrt(two_ab * np.maximum(d_lo, 0.0)) - dq) / dt, -d_lo / dt**2)
+        upper = np.maximum(upper, -self.a_max)
+        lower = np.minimum(lower, self.a_max)
         mid = 0.5 * (upper + lower)
         bad = lower > upper
         upper = np.where(bad, mid, upper)

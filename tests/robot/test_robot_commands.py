@@ -130,3 +130,14 @@ def test_bad_argument_value_exits_2(capsys):
         main(["robots", "check", "iiwa14", "--samples", "0"])
     assert exc.value.code == 2
     assert "positive integer" in capsys.readouterr().err
+
+
+def test_robots_check_with_a_moved_base(tmp_path, capsys):
+    from scp_wbc.paths import robots_dir
+
+    yaml = tmp_path / "moved.yaml"
+    yaml.write_text(f"urdf: {robots_dir() / 'iiwa14' / 'iiwa14.urdf'}\nflange_frame: flange\n"
+                    "base: {xyz: [0.3, -0.2, 0.1], rpy_deg: [10, 0, 90]}\n")
+    rc, out, _ = run(capsys, "robots", "check", str(yaml), "--samples", "3", "--no-tasks")
+    assert rc == 0, out
+    assert "PASS  fk:" in out and "PASS  gravity:" in out

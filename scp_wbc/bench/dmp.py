@@ -1,0 +1,75 @@
+"""Pose DMP: fit AL-DMP + Geo-DMP on a 16-point segment and roll out 0.8 s at 1 kHz,
+side by side with movement_primitives' CartesianDMP imitate + open_loop on the same stroke."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from scp_wbc.bench import figure, median, time_calls
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--repeats", type=int, default=200, help="timed calls per figure")
+
+
+def stroke(n: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """A 0.2 m wiping stroke with a gently turning tool (world m, (w, x, y, z))."""
+    from scp_wbc import quaternion as Q
+
+    t = np.linspace(0.0, 1.0, n)
+    p = np.stack([0.5 + 0.2 * t, 0.03 * np.sin(2 * np.pi * t), 0.3 + 0.01 * np.cos(np.pi * t)], axis=1)
+    r = np.stack([np.pi + 0.1 * np.sin(np.pi * t), 0.05 * t, 0.2 * t], axis=1)
+    return p, Q.make_continuous(Q.quat_from_rotvec(r))
+
+
+def run(args: argparse.Namespace) -> list[dict]:
+    from scp_wbc.dmp import PathSpeedProfile, PoseDMP, PoseState
+
+    repeats = getattr(args, "repeats", 200)
+    p, q = stroke()
+    duration, rate = 0.8, 1000.0
+    dmp = PoseDMP().fit(p, q)
+    speed = dmp.length / duration
+    start = PoseState(p[0], q[0], np.zeros(3), np.zeros(3))
+
+    def ours():
+        d = PoseDMP().fit(p, q)
+        return d.plan(PathSpeedProfile.constant(speed, duration, rate, start_speed=0.0), start)
+
+    def fit_only():
+        PoseDMP().fit(p, q)
+
+    def plan_only():
+        dmp.plan(PathSpeedProfile.constant(speed, duration, rate, start_speed=0.0), start)
+
+    samples = len(ours().t)
+    t_ours = median(time_calls(ours, repeats))
+    figs = [
+        figure("dmp", "fit_rollout_median", t_ours * 1e6, "us", points=16, samples=samples, rate_hz=rate),
+        figure("dmp", "fit_median", median(time_calls(fit_only, repeats)) * 1e6, "us", points=16),
+        figure("dmp", "rollout_median", median(time_calls(plan_only, repeats)) * 1e6, "us", samples=samples),
+    ]
+    try:
+        from movement_primitives.dmp import CartesianDMP
+    except Exception as exc:  # optional bench extra
+        reason = f"movement_primitives not importable: {type(exc).__name__}: {exc}"
+        figs.append(figure("dmp", "movement_primitives_median", float("nan"), "us", missing=reason))
+        figs.append(figure("dmp", "ratio_vs_movement_primitives", float("nan"), "x", missing=reason))
+        return figs
+    T = np.linspace(0.0, duration, len(p))
+    Y = np.concatenate([p, q], axis=1)  # pytransform3d quaternions are (w, x, y, z) too
+
+    def theirs():
+        d = CartesianDMP(execution_time=duration, dt=1.0 / rate, n_weights_per_dim=15, int_dt=1.0 / rate)
+        d.imitate(T, Y)
+        d.configure(start_y=Y[0], goal_y=Y[-1])
+        return d.open_loop()
+
+    their_samples = len(theirs()[0])
+    t_theirs = median(time_calls(theirs, max(20, repeats // 4)))
+    figs.append(figure("dmp", "movement_primitives_median", t_theirs * 1e6, "us", points=16, samples=their_samples,
+                       step_function="rk4-cython"))
+    figs.append(figure("dmp", "ratio_vs_movement_primitives", t_ours / t_theirs, "x", note="ours / theirs"))
+    return figs

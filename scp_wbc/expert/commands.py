@@ -1,0 +1,66 @@
+"""``scp-wbc demos --task T --robot R --episodes N --seed S --out PATH``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "demos", help="record scripted-operator demonstrations into a zarr dataset",
+        description="Run the scripted operator (the simulated teleoperator) on a task and write each "
+                    "episode (120 Hz state, 10 Hz images of every camera, stain layout, success, wipe "
+                    "count) to a zarr replay buffer. Writes are atomic per episode; running the same "
+                    "command again resumes an interrupted dataset.")
+    p.add_argument("--task", required=True, help="task name in tasks/ or task YAML path")
+    p.add_argument("--robot", default="iiwa14", help="robot name, robot YAML or URDF (default iiwa14)")
+    p.add_argument("--ee-frame", default=None, help="flange frame (for a bare URDF robot)")
+    p.add_argument("--episodes", type=_int, default=200, help="episodes in the dataset (default 200, as the paper)")
+    p.add_argument("--seed", type=_int, default=0, help="dataset seed (default 0)")
+    p.add_argument("--out", required=True, help="dataset directory (zarr)")
+    p.add_argument("--keep-failed", action="store_true", help="also store episodes that did not clean the surface")
+    p.add_argument("--time-budget", type=float, default=None, help="episode time budget s (default: the task's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_demos)
+
+
+def _demos(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from scp_wbc.expert.demos import DemosError, generate_demos
+    from scp_wbc.expert.episode import EpisodeConfig
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.task import load_task
+
+    if args.episodes < 1:
+        raise DemosError(f"--episodes must be >= 1 (got {args.episodes}); nothing to record")
+    task = load_task(args.task)
+    robot = load_robot(args.robot, ee_frame=args.ee_frame)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.episodes, desc=f"demos {task.name}/{robot.name}", unit="ep")
+
+    def progress(n: int, total: int) -> None:
+        if bar is not None:
+            bar.n = n
+            bar.refresh()
+
+    cfg = EpisodeConfig(time_budget=args.time_budget)
+    try:
+        rep = generate_demos(task, robot, args.episodes, args.seed, args.out, keep_failed=args.keep_failed,
+                             episode_config=cfg, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    print(f"{rep.path}: {rep.episodes} episodes ({rep.written} written now, {rep.attempts} attempts, "
+          f"{rep.failed} unsuccessful) in {rep.seconds:.1f} s")
+    return 0 if rep.episodes >= args.episodes else 1

@@ -1,0 +1,110 @@
+"""Demonstration datasets: scripted-operator episodes written to the zarr replay buffer.
+
+Episode ``k`` of a dataset created with seed ``S`` uses the episode seed
+``episode_seed(S, attempt)``; attempts that fail are skipped unless ``keep_failed``. Writes are
+per episode and atomic (see :mod:`scp_wbc.data.replay_buffer`), so a dataset interrupted at any
+point reopens with its complete episodes and a second call with the same arguments resumes
+where it stopped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from scp_wbc.config import ConfigError
+from scp_wbc.data.replay_buffer import ReplayBuffer, demos_schema
+from scp_wbc.expert.episode import EpisodeConfig, ExpertMethod, prepare_robot_and_plant, run_episode, start_configuration
+from scp_wbc.expert.operator import OperatorConfig
+
+
+class DemosError(ConfigError):
+    """Bad arguments for demonstration generation."""
+
+
+def episode_seed(seed: int, attempt: int) -> int:
+    """Seed of the ``attempt``-th episode of a dataset created with ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(attempt)]).generate_state(1)[0])
+
+
+@dataclass
+class DemosReport:
+    """What a :func:`generate_demos` call did."""
+
+    path: Path
+    episodes: int
+    written: int
+    attempts: int
+    failed: int
+    seconds: float
+
+
+def dataset_attrs(task: Any, robot: Any, seed: int) -> dict[str, Any]:
+    """Root attributes of a demonstration dataset (compared when a dataset is resumed)."""
+    return {"task": task.name, "robot": robot.name, "camera_names": list(task.cameras.names),
+            "image_size": list(task.cameras.size), "low_dim_hz": float(task.episode.record_hz),
+            "image_hz": float(task.episode.policy_hz), "seed": int(seed), "generator": "scripted-operator"}
+
+
+def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | Path, *,
+                   keep_failed: bool = False, max_attempts: int | None = None,
+                   episode_config: EpisodeConfig | None = None, operator_config: OperatorConfig | None = None,
+                   progress: Callable[[int, int], None] | None = None,
+                   on_episode: Callable[[dict[str, Any]], None] | None = None) -> DemosReport:
+    """Write ``episodes`` scripted demonstrations of ``task`` with ``robot`` to the buffer at ``out``.
+
+    Args:
+        task: TaskConfig; robot: RobotModel.
+        episodes: total number of episodes the dataset should hold (>= 1); existing ones count.
+        seed: dataset seed (stored; resuming with another seed is an error).
+        out: dataset directory (created, or resumed if it holds a dataset of the same schema).
+        keep_failed: also store unsuccessful episodes (their ``success`` is False).
+        max_attempts: attempts allowed in total (default ``2 * episodes + 10``).
+        episode_config: runner settings (images are always on).
+        progress: called with (episodes in the dataset, target) after each write.
+        on_episode: called with each episode's metadata.
+
+    Raises:
+        DemosError: ``episodes < 1``; SchemaMismatchError: ``out`` holds another schema or attrs.
+    """
+    import time
+
+    if not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise DemosError(f"--episodes must be a positive integer, got {episodes!r}")
+    t0 = time.perf_counter()
+    cfg = episode_config or EpisodeConfig()
+    cfg.images = True
+    schema = demos_schema(robot.n, list(task.cameras.names), tuple(task.cameras.size))
+    rb = ReplayBuffer.open_or_create(out, dataset_attrs(task, robot, seed), schema)
+    have = rb.n_episodes
+    metas = rb.attrs["episodes"]
+    attempt = (max(int(m.get("attempt", -1)) for m in metas) + 1) if metas else 0
+    limit = attempt + (max_attempts if max_attempts is not None else 2 * (episodes - have) + 10)
+    plant = prepare_robot_and_plant(robot, task, seed)
+    q0 = start_configuration(robot, task)
+    written = failed = 0
+    attempts = 0
+    try:
+        while rb.n_episodes < episodes and attempt < limit:
+            es = episode_seed(seed, attempt)
+            res = run_episode(task, robot, ExpertMethod(operator_config), seed=es, config=cfg, plant=plant, q0=q0)
+            attempts += 1
+            meta = dict(res.meta, attempt=attempt)
+            attempt += 1
+            if not meta["success"] and not keep_failed:
+                failed += 1
+                continue
+            if not meta["success"]:
+                failed += 1
+            rb.append_episode(res.low_dim, res.images, res.obs_time, res.obs_index, meta)
+            written += 1
+            if on_episode is not None:
+                on_episode(meta)
+            if progress is not None:
+                progress(rb.n_episodes, episodes)
+    finally:
+        plant.close()
+    return DemosReport(Path(out), rb.n_episodes, written, attempts, failed, time.perf_counter() - t0)

@@ -1,0 +1,114 @@
+"""The whole pipeline end to end on a tiny budget.
+
+Two short scripted-operator demonstrations -> zarr replay buffer -> a tiny diffusion policy
+(one policy, ACP's extra channels included) -> the demonstrations' surface prior -> one short
+closed-loop episode per method (scp, dp, mdp, acp, expert). Every method must produce a
+finite run log that respects the robot's torque, joint-position and velocity limits, and
+finite metrics.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+import pytest
+import torch
+
+torch.set_num_threads(1)
+
+METHODS = ("scp", "dp", "mdp", "acp", "expert")
+CAM = "front"
+SIZE = (48, 48)
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    from scp_wbc.data.replay_buffer import ReplayBuffer, demos_schema
+    from scp_wbc.expert.episode import EpisodeConfig, ExpertMethod, run_episode
+    from scp_wbc.methods.demo_prior import fit_demo_prior
+    from scp_wbc.policy.config import apply_overrides, preset
+    from scp_wbc.policy.train import train
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.task import load_task
+
+    tmp = tmp_path_factory.mktemp("pipeline")
+    task = load_task("whiteboard")
+    task.cameras.names = [CAM]
+    task.cameras.size = SIZE
+    robot = load_robot("iiwa14")
+    data = tmp / "demos.zarr"
+    attrs = {"task": "whiteboard", "robot": "iiwa14", "camera_names": [CAM], "image_size": list(SIZE),
+             "low_dim_hz": 120, "image_hz": 10}
+    rb = ReplayBuffer.create(data, attrs, demos_schema(robot.n, [CAM], SIZE))
+    for seed in range(2):
+        r = run_episode(task, robot, ExpertMethod(), seed=seed, config=EpisodeConfig(time_budget=5.0))
+        rb.append_episode(r.low_dim, r.images, r.obs_time, r.obs_index, meta={"seed": seed})
+    cfg = apply_overrides(preset("cpu"), [
+        f"encoder.cameras=[{CAM}]", f"encoder.image_size=[{SIZE[0]},{SIZE[1]}]", "encoder.crop=[40,40]",
+        "encoder.width=8", "encoder.num_keypoints=8", "encoder.feature_dim=16", "encoder.proprio_hidden=32",
+        "encoder.proprio_dim=16", "denoiser.down_dims=[16,32]", "denoiser.step_embed_dim=16",
+        "diffusion.inference_steps=4", "train.steps=20", "train.batch_size=8", "train.val_every=1000",
+        "train.ckpt_every=1000", "train.warmup_steps=5", "train.val_fraction=0.0"])
+    ckpt = tmp / "tiny.pt"
+    train(data, cfg, ckpt, seed=0, progress=False)
+    prior = fit_demo_prior(data)
+    prior.save(ckpt.with_suffix(""))
+    return task, robot, ckpt, prior
+
+
+def _run(pipeline, method, budget=2.5):
+    from scp_wbc.eval.episode import load_setup, run_trial
+    from scp_wbc.eval.runner import LoopConfig
+
+    task, robot, ckpt, _ = pipeline
+    setup = load_setup(task, robot, method, checkpoint=ckpt)
+    return run_trial(setup, seed=1, loop=LoopConfig(time_budget=budget, latency=0.05))
+
+
+def test_prior_from_demonstrations(pipeline):
+    _, _, _, prior = pipeline
+    # the sponge pushes with the task's 10 N reference in the demonstrations
+    assert 3.0 < prior.force_ref < 25.0
+    assert prior.n_points > 50
+    # the whiteboard is the plane z = 0.15 m; the tool point sits a few mm into the sponge
+    p = prior.surface.point(np.array([[0.0, 0.0]]))
+    assert abs(float(p[0, 2]) - 0.15) < 0.02
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_method_runs_within_limits(pipeline, method):
+    from scp_wbc.eval.metrics import trial_metrics
+
+    task, robot, _, _ = pipeline
+    log, result = _run(pipeline, method)
+    assert log.n_samples > 10
+    for name in ("q", "dq", "tau", "tool_pos", "tool_quat", "force_est", "force_gt"):
+        assert np.all(np.isfinite(getattr(log, name))), name
+    # limits: applied torque within the effort limits, joints inside their range, speeds bounded
+    assert np.all(np.abs(log.tau) <= robot.tau_max * (1 + 1e-6) + 1e-9)
+    assert np.all(log.q >= robot.q_min - 1e-3) and np.all(log.q <= robot.q_max + 1e-3)
+    assert np.all(np.abs(log.dq) <= 1.1 * robot.v_max)
+    m = trial_metrics(log)
+    for v in (m.sae_pos_mm, m.sae_ori_deg, m.peak_acc, m.peak_force):
+        assert v is None or np.isfinite(v) or np.isnan(v)
+    assert np.isfinite(m.peak_acc) and np.isfinite(m.peak_force)
+    assert result.sim_time > 0.3
+    assert "controller" in result.timing and "plant" in result.timing
+    if method != "expert":
+        # the policy ran, and every segment took over after its request (latency accounted)
+        assert result.timing["policy"]["calls"] >= 1
+        for seg in result.log.segments:
+            assert seg["t_active"] > seg["t_request"]
+            assert seg["t_active"] - seg["t_request"] == pytest.approx(0.05, abs=1.5e-3)
+    if method == "scp":
+        assert "mapping" in result.timing and "dmp_fit" in result.timing
+
+
+def test_expert_cleans_a_stain_in_closed_loop(pipeline):
+    """The scripted operator under the same runner removes stain cells (the loop is wired)."""
+    log, result = _run(pipeline, "expert", budget=6.0)
+    assert log.stains_remaining[-1] < log.stains_remaining[0] or result.clean

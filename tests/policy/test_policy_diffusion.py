@@ -1,0 +1,76 @@
+import numpy as np
+import pytest
+import torch
+
+from scp_wbc.data import ReplayBuffer
+from scp_wbc.policy.dataset import SequenceDataset
+from scp_wbc.policy.diffusion import DiffusionPolicy
+from scp_wbc.policy.intents import Observation, PolicyInputError, PolicyOutputError
+
+
+def _policy(tiny_data, cfg, seed=0):
+    ds = SequenceDataset(tiny_data, cfg)
+    torch.manual_seed(seed)
+    pol = DiffusionPolicy(cfg, ds.shape_meta)
+    pol.normalizer.fit(ds.normalizer_data())
+    return pol, ds
+
+
+def _history(tiny_data, k=5):
+    ep = ReplayBuffer.open(tiny_data).get_episode(0)
+    idx = ep.obs_index[k - 1:k + 1]
+    return [Observation(images={c: ep.images[c][k - 1 + j] for c in ep.images},
+                        tool_pos=ep.low_dim["tool_pos"][i], tool_quat=ep.low_dim["tool_quat"][i],
+                        joint_pos=ep.low_dim["joint_pos"][i], force_est=float(ep.low_dim["force_est"][i]))
+            for j, i in enumerate(idx)]
+
+
+@pytest.mark.parametrize("denoiser", ["unet1d", "transformer"])
+def test_loss_and_predict_shapes(tiny_data, tiny_config, denoiser):
+    cfg = tiny_config(f"denoiser.type={denoiser}")
+    pol, ds = _policy(tiny_data, cfg)
+    gen = torch.Generator().manual_seed(0)
+    loss = pol.compute_loss(ds.get_batch(torch.arange(8)), pol.training_randomness(8, gen))
+    assert loss.ndim == 0 and torch.isfinite(loss) and loss > 0
+    loss.backward()
+    assert all(p.grad is not None for p in pol.denoiser.parameters())
+    it = pol.predict(_history(tiny_data), seed=3)
+    assert it.positions.shape == (16, 3) and it.quats.shape == (16, 4)
+    np.testing.assert_allclose(np.linalg.norm(it.quats, axis=1), 1.0, atol=1e-9)
+    assert it.force.shape == (16,) and it.stiffness.shape == (16,) and it.vt_offset.shape == (16, 3)
+    assert it.action_horizon == 8 and it.dt == pytest.approx(0.1) and it.latency_ms > 0
+    assert it.poses.shape == (16, 4, 4)
+    again = pol.predict(_history(tiny_data), seed=3)
+    np.testing.assert_array_equal(it.positions, again.positions)
+    other = pol.predict(_history(tiny_data), seed=4)
+    assert not np.allclose(it.positions, other.positions)
+
+
+def test_predict_accepts_dict_and_short_history(tiny_data, tiny_config):
+    cfg = tiny_config()
+    pol, _ = _policy(tiny_data, cfg)
+    hist = _history(tiny_data)
+    d = {"images": {c: np.stack([o.images[c] for o in hist]) for c in hist[0].images},
+         "tool_pos": np.stack([o.tool_pos for o in hist]), "tool_quat": np.stack([o.tool_quat for o in hist]),
+         "joint_pos": np.stack([o.joint_pos for o in hist]), "force_est": np.array([o.force_est for o in hist])}
+    np.testing.assert_array_equal(pol.predict(d, seed=1).positions, pol.predict(hist, seed=1).positions)
+    # a single observation is padded to T_o = 2 by repetition
+    one = pol.predict(hist[-1:], seed=1)
+    two = pol.predict([hist[-1], hist[-1]], seed=1)
+    np.testing.assert_array_equal(one.positions, two.positions)
+
+
+def test_non_finite_detection(tiny_data, tiny_config):
+    pol, _ = _policy(tiny_data, tiny_config())
+    hist = _history(tiny_data)
+    bad = list(hist)
+    bad[-1] = Observation(bad[-1].images, np.array([np.nan, 0, 0]), bad[-1].tool_quat, bad[-1].joint_pos)
+    with pytest.raises(PolicyInputError, match="non-finite"):
+        pol.predict(bad)
+    missing = [Observation({"wrist": o.images["wrist"]}, o.tool_pos, o.tool_quat, o.joint_pos) for o in hist]
+    with pytest.raises(PolicyInputError, match="front"):
+        pol.predict(missing)
+    with torch.no_grad():
+        pol.denoiser.final[-1].bias.fill_(float("nan"))
+    with pytest.raises(PolicyOutputError, match="non-finite"):
+        pol.predict(hist, seed=0)

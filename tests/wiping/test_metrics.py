@@ -1,0 +1,110 @@
+"""Metrics on hand-made run logs give hand-computed values."""
+
+import numpy as np
+import pytest
+
+from scp_wbc.eval.log import RunLog, RunLogError
+from scp_wbc.eval.metrics import (aggregate, awt, contact_loss_fraction, curvature_profile, peak_force, sae,
+                                  success, trial_metrics, acceleration_profile)
+
+
+def make_log(T=121, dt=1 / 120, **over):
+    t = np.arange(T) * dt
+    n = 3
+    base = dict(time=t, q=np.zeros((T, n)), dq=np.zeros((T, n)), tau=np.zeros((T, n)),
+                tool_pos=np.zeros((T, 3)), tool_quat=np.tile([1.0, 0, 0, 0], (T, 1)), force_est=np.zeros(T),
+                force_gt=np.zeros(T), in_contact=np.zeros(T, bool), contact_cmd=np.zeros(T, bool),
+                stroke_id=-np.ones(T, np.int32), stains_remaining=np.zeros(T, np.int32),
+                surface_distance=np.zeros(T), ori_error=np.zeros(T), cell_wipes=np.array([1, 2, 2, 3]),
+                events=[], meta={"time_budget": 10.0})
+    base.update(over)
+    return RunLog(**base)
+
+
+def test_success_requires_clean_in_budget_and_no_unsafe_event():
+    T = 121
+    rem = np.r_[np.full(60, 5), np.zeros(T - 60)].astype(int)
+    assert success(make_log(stains_remaining=rem))
+    assert not success(make_log(stains_remaining=np.full(T, 1)))
+    assert not success(make_log(stains_remaining=rem, meta={"time_budget": 0.3}))  # clean at 0.5 s
+    assert not success(make_log(stains_remaining=rem, events=[{"kind": "over_force", "time": 0.2, "detail": ""}]))
+
+
+def test_awt_is_mean_wipes_over_successful_trials():
+    ok = make_log(cell_wipes=np.array([1, 1, 2, 2]))          # 1.5
+    ok2 = make_log(cell_wipes=np.array([1, 2, 3]))            # 2.0
+    bad = make_log(cell_wipes=np.array([9, 9]), stains_remaining=np.ones(121, int))
+    assert awt([ok, ok2, bad]) == pytest.approx(1.75)
+    assert awt([bad]) is None
+
+
+def test_sae_during_contact_only():
+    T = 121
+    d = np.zeros(T)
+    o = np.zeros(T)
+    c = np.zeros(T, bool)
+    c[10:20] = True
+    d[10:15], d[15:20] = 0.002, -0.004      # |d| mean 3 mm, max 4 mm
+    o[10:20] = np.deg2rad(2.0)
+    d[50] = 1.0                              # not in contact: ignored
+    p, q = sae(make_log(surface_distance=d, ori_error=o, in_contact=c))
+    assert p.mean == pytest.approx(3.0) and p.max == pytest.approx(4.0) and p.n == 10
+    assert q.mean == pytest.approx(2.0)
+
+
+def test_acceleration_and_curvature_of_a_circle():
+    # circle of radius 0.1 m at 0.1 m/s: |a| = v^2/r = 0.1 m/s^2, curvature 10 1/m
+    T = 1200
+    t = np.arange(T) / 120
+    w = 1.0
+    pos = np.stack([0.1 * np.cos(w * t), 0.1 * np.sin(w * t), np.zeros(T)], axis=1)
+    log = make_log(T=T, tool_pos=pos)
+    _, acc = acceleration_profile(log)
+    _, k = curvature_profile(log)
+    assert np.median(acc) == pytest.approx(0.1, rel=0.02)
+    assert np.median(k) == pytest.approx(10.0, rel=0.02)
+    # a straight line at constant speed: no acceleration, no curvature
+    line = make_log(T=T, tool_pos=np.stack([0.05 * t, np.zeros(T), np.zeros(T)], axis=1))
+    assert acceleration_profile(line)[1].max() < 1e-9
+    assert curvature_profile(line)[1].max() < 1e-6
+
+
+def test_contact_loss_fraction_and_peak_force():
+    T = 121
+    t = np.arange(T) / 120
+    cmd = (t >= 0.2)                      # contact requested from 0.2 s
+    c = cmd.copy()
+    c[(t >= 0.2) & (t < 0.45)] = False    # touch-down transient (inside the 0.3 s settle window)
+    c[(t >= 0.6) & (t < 0.7)] = False     # a real loss of 0.1 s
+    log = make_log(contact_cmd=cmd, in_contact=c, force_gt=np.linspace(0, 12, T))
+    m = cmd & (t >= 0.5)
+    expected = np.mean(~c[m])
+    assert contact_loss_fraction(log) == pytest.approx(expected)
+    assert expected == pytest.approx(12 / np.sum(m), abs=1e-12)
+    assert peak_force(log) == pytest.approx(12.0)
+
+
+def test_aggregate_over_groups():
+    T = 121
+    clean = np.r_[np.ones(10), np.zeros(T - 10)].astype(int)
+    good = trial_metrics(make_log(stains_remaining=clean, cell_wipes=np.array([1, 2])))
+    bad = trial_metrics(make_log(stains_remaining=np.ones(T, int)))
+    s = aggregate([[good, good], [good, bad]])
+    assert s["success_mean"] == pytest.approx(0.75)
+    assert s["success_std"] == pytest.approx(0.25)
+    assert s["awt"] == pytest.approx(1.5)
+    assert s["trials"] == 4 and s["groups"] == 2
+
+
+def test_run_log_roundtrip_and_shape_check(tmp_path):
+    log = make_log(events=[{"kind": "over_force", "time": 1.0, "detail": "x"}], meta={"task": "wb", "time_budget": 3.0})
+    p = log.save(tmp_path / "a.npz")
+    back = RunLog.load(p)
+    assert back.events == log.events and back.meta == log.meta
+    np.testing.assert_array_equal(back.cell_wipes, log.cell_wipes)
+    np.testing.assert_array_equal(back.tool_pos, log.tool_pos)
+    with pytest.raises(RunLogError):
+        make_log(force_gt=np.zeros(5))
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(RunLogError):
+        RunLog.load(tmp_path / "junk.npz")
