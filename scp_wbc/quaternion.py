@@ -67,14 +67,22 @@ def mul(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Hamilton product ``q1 * q2`` (broadcasting over leading dimensions)."""
     q1 = _as_quat(q1, "q1")
     q2 = _as_quat(q2, "q2")
-    w1, x1, y1, z1 = q1[..., 0], q1[..., 1], q1[..., 2], q1[..., 3]
-    w2, x2, y2, z2 = q2[..., 0], q2[..., 1], q2[..., 2], q2[..., 3]
-    out = np.empty(np.broadcast_shapes(q1.shape, q2.shape))
-    out[..., 0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    out[..., 1] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
-    out[..., 2] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
-    out[..., 3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
-    return out
+    # (q1 * q2)_j = sum_{i,k} T[i, k, j] q1_i q2_k, evaluated as two matrix products
+    A = (q1 @ _MUL_TENSOR).reshape(q1.shape[:-1] + (4, 4))  # (..., k, j)
+    return (q2[..., None, :] @ A)[..., 0, :]
+
+
+def _mul_tensor() -> np.ndarray:
+    T = np.zeros((4, 4, 4))
+    for i, k, j, sign in [(0, 0, 0, 1), (1, 1, 0, -1), (2, 2, 0, -1), (3, 3, 0, -1),
+                          (0, 1, 1, 1), (1, 0, 1, 1), (2, 3, 1, 1), (3, 2, 1, -1),
+                          (0, 2, 2, 1), (1, 3, 2, -1), (2, 0, 2, 1), (3, 1, 2, 1),
+                          (0, 3, 3, 1), (1, 2, 3, 1), (2, 1, 3, -1), (3, 0, 3, 1)]:
+        T[i, k, j] = sign
+    return T.reshape(4, 16)
+
+
+_MUL_TENSOR = _mul_tensor()
 
 
 def conj(q: np.ndarray) -> np.ndarray:
@@ -232,7 +240,7 @@ def karcher_mean(
         quats: ``(..., K, 4)`` orientations; leading dims are independent problems.
         weights: ``(..., K)`` non-negative weights (default uniform). Each problem needs a
             positive total weight.
-        init: ``(..., 4)`` start (default: the quaternion with the largest weight).
+        init: ``(..., 4)`` start (default: the weighted chordal mean of the sign-aligned inputs).
         tol: stopping threshold on the update angle (rad).
         max_iter: iteration cap.
 
@@ -253,14 +261,30 @@ def karcher_mean(
         raise QuaternionError("karcher_mean: weights sum to zero")
     wn = w / wsum[..., None]
     if init is None:
+        # chordal mean of the quaternions on the hemisphere of the heaviest one: within
+        # O(dispersion^3) of the intrinsic mean, so few Gauss-Newton steps remain
         idx = np.argmax(w, axis=-1)
-        mean = np.take_along_axis(q, idx[..., None, None], axis=-2)[..., 0, :]
+        ref = np.take_along_axis(q, idx[..., None, None], axis=-2)
+        signs = np.where(np.sum(q * ref, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+        chord = np.sum(wn[..., None] * signs * q, axis=-2)
+        norm = np.linalg.norm(chord, axis=-1, keepdims=True)
+        mean = np.where(norm > 1e-6, chord / np.maximum(norm, 1e-300), ref[..., 0, :])
     else:
         mean = normalize(np.broadcast_to(init, q.shape[:-2] + (4,)))
+    # right multiplication by conj(mean) as a matrix product: (q_i * c)_j = sum_k B[.., i, j, k] c_k
+    B = np.swapaxes((q @ _MUL_TENSOR).reshape(q.shape + (4,)), -1, -2)  # (..., K, 4, 4)
+    flip = np.array([1.0, -1.0, -1.0, -1.0])
+    wcol = wn[..., None]
     for _ in range(max_iter):
-        rel = canonical(mul(q, conj(mean)[..., None, :]))
-        step = np.sum(wn[..., None] * log(rel), axis=-2)
-        mean = normalize(mul(exp(step), mean))
-        if np.max(2.0 * np.linalg.norm(step, axis=-1)) < tol:
+        rel = (B @ (mean * flip)[..., None, :, None])[..., 0]  # q_i * conj(mean), (..., K, 4)
+        rel *= np.copysign(1.0, rel[..., :1])  # shorter arc
+        v = rel[..., 1:]
+        nv = np.sqrt(np.einsum("...i,...i->...", v, v))
+        scale = np.arctan2(nv, rel[..., 0]) / np.where(nv > 1e-300, nv, 1.0)
+        scale = np.where(nv > 1e-300, scale, 1.0)
+        step = np.sum(wcol * v * scale[..., None], axis=-2)  # weighted mean of log(rel)
+        mean = mul(exp(step), mean)
+        mean /= np.linalg.norm(mean, axis=-1, keepdims=True)
+        if np.max(np.einsum("...i,...i->...", step, step)) < (0.5 * tol) ** 2:
             break
     return canonical(mean)

@@ -1,5 +1,11 @@
 # Free-form surface wiping: smooth bumps and saddle-like regions, several cm of relief over
 # ~0.45 m, wiped with a sponge. Surface pose is relative to the robot base.
+# Your own CAD surface: replace the surface block with e.g.
+#   surface:
+#     type: mesh
+#     path: my_part.obj            # STL or OBJ, relative to this file; read as a height field
+#     params: {scale: 0.001}       # file units -> m
+#     pose: {xyz: [0.60, 0.0, 0.18], rpy_deg: [0.0, 0.0, 0.0]}   # size defaults to the footprint
 name: freeform
 description: Wipe stains off a smooth free-form surface (bumps and saddles) with a sponge.
 surface:
@@ -21,7 +27,8 @@ tool:
   sponge:
     size: [0.08, 0.06]
     thickness: 0.035
-    stiffness: 2000.0
+    stiffness: 987.0
+    stiffness_cubic: 4.0e+6
     damping: 12.0
     travel: 0.025
     tilt_stiffness: 1.0         # pad tilt springs, relative to a uniform foam layer

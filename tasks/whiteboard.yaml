@@ -16,7 +16,8 @@ tool:
     size: [0.10, 0.07]
     thickness: 0.03
     pad_mass: 0.03
-    stiffness: 2000.0           # N/m: 5 mm -> ~10 N, 15 mm -> ~30 N
+    stiffness: 987.0            # foam: F = k (d + r) + k3 (d + r)^3 N, r = preload / k, d in m
+    stiffness_cubic: 4.0e+6      # N/m^3: ~5 N at 4 mm, ~30 N at 15 mm
     damping: 12.0
     preload: 0.5
     travel: 0.02

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-BENCHES = ("sim", "controller", "mapping", "dmp", "demos", "policy", "loop")
+BENCHES = ("sim", "controller", "ik", "mapping", "dmp", "demos", "policy", "loop")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -4,10 +4,25 @@ side by side with movement_primitives' CartesianDMP imitate + open_loop on the s
 from __future__ import annotations
 
 import argparse
+import time
 
 import numpy as np
 
-from scp_wbc.bench import figure, median, time_calls
+from scp_wbc.bench import figure, median
+
+
+def time_calls_cpu(fn, repeats: int, warmup: int = 3) -> tuple[list[float], list[float]]:
+    """Wall and process-CPU seconds of ``repeats`` calls of ``fn`` (CPU time is robust to other
+    processes sharing the cores)."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,11 +60,15 @@ def run(args: argparse.Namespace) -> list[dict]:
         dmp.plan(PathSpeedProfile.constant(speed, duration, rate, start_speed=0.0), start)
 
     samples = len(ours().t)
-    t_ours = median(time_calls(ours, repeats))
+    wall, cpu = time_calls_cpu(ours, repeats)
+    t_ours, c_ours = median(wall), median(cpu)
+    fw, fc = time_calls_cpu(fit_only, repeats)
+    rw, rc = time_calls_cpu(plan_only, repeats)
     figs = [
-        figure("dmp", "fit_rollout_median", t_ours * 1e6, "us", points=16, samples=samples, rate_hz=rate),
-        figure("dmp", "fit_median", median(time_calls(fit_only, repeats)) * 1e6, "us", points=16),
-        figure("dmp", "rollout_median", median(time_calls(plan_only, repeats)) * 1e6, "us", samples=samples),
+        figure("dmp", "fit_rollout_median", t_ours * 1e6, "us", points=16, samples=samples, rate_hz=rate,
+               cpu_us=round(c_ours * 1e6, 1)),
+        figure("dmp", "fit_median", median(fw) * 1e6, "us", points=16, cpu_us=round(median(fc) * 1e6, 1)),
+        figure("dmp", "rollout_median", median(rw) * 1e6, "us", samples=samples, cpu_us=round(median(rc) * 1e6, 1)),
     ]
     try:
         from movement_primitives.dmp import CartesianDMP
@@ -68,8 +87,10 @@ def run(args: argparse.Namespace) -> list[dict]:
         return d.open_loop()
 
     their_samples = len(theirs()[0])
-    t_theirs = median(time_calls(theirs, max(20, repeats // 4)))
+    tw, tc = time_calls_cpu(theirs, max(20, repeats // 4))
+    t_theirs = median(tw)
     figs.append(figure("dmp", "movement_primitives_median", t_theirs * 1e6, "us", points=16, samples=their_samples,
-                       step_function="rk4-cython"))
-    figs.append(figure("dmp", "ratio_vs_movement_primitives", t_ours / t_theirs, "x", note="ours / theirs"))
+                       step_function="rk4-cython", cpu_us=round(median(tc) * 1e6, 1)))
+    figs.append(figure("dmp", "ratio_vs_movement_primitives", t_ours / t_theirs, "x", note="ours / theirs (wall)",
+                       cpu_ratio=round(c_ours / median(tc), 4)))
     return figs

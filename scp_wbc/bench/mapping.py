@@ -3,11 +3,26 @@
 from __future__ import annotations
 
 import argparse
+import time
 import os
 
 import numpy as np
 
-from scp_wbc.bench import figure, median, percentile, time_calls
+from scp_wbc.bench import figure, median, percentile
+
+
+def time_calls_cpu(fn, repeats: int, warmup: int = 3) -> tuple[list[float], list[float]]:
+    """Wall and process-CPU seconds of ``repeats`` calls of ``fn`` (CPU time is robust to other
+    processes sharing the cores)."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,9 +68,10 @@ def run(args: argparse.Namespace) -> list[dict]:
             mapper.map(segments[k[0] % len(segments)])
             k[0] += 1
 
-        ts = time_calls(call, repeats)
+        ts, cpu = time_calls_cpu(call, repeats)
         iters = [mapper.map(s).iterations for s in segments]
         figs.append(figure("mapping", f"{name}_median", median(ts) * 1e6, "us", points=16, lam=cfg.lam,
-                           kernels=int(np.prod(model.config.grid)), lbfgs_iterations_median=float(np.median(iters))))
+                           kernels=int(np.prod(model.config.grid)), lbfgs_iterations_median=float(np.median(iters)),
+                           cpu_us=round(median(cpu) * 1e6, 1)))
         figs.append(figure("mapping", f"{name}_p90", percentile(ts, 90) * 1e6, "us", points=16, lam=cfg.lam))
     return figs

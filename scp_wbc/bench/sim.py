@@ -11,7 +11,8 @@ import numpy as np
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="iiwa14", help="robot name or YAML path")
-    parser.add_argument("--task", default="whiteboard", help="task name or YAML path")
+    parser.add_argument("--task", default="all",
+                        help="task name or YAML path; 'all': whiteboard, freeform and windscreen")
     parser.add_argument("--steps", type=int, default=2000, help="timed physics steps")
     parser.add_argument("--frames", type=int, default=50, help="timed frames per camera")
     parser.add_argument("--size", type=int, nargs=2, default=None, metavar=("H", "W"),
@@ -19,6 +20,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> list[dict]:
+    tasks = ["whiteboard", "freeform", "windscreen"] if args.task == "all" else [args.task]
+    figs: list[dict] = []
+    for task in tasks:
+        figs += _run_task(args, task)
+    return figs
+
+
+def _run_task(args: argparse.Namespace, task_name: str) -> list[dict]:
+    """Figures for one task: the tool is pressed onto the surface centre with the task's
+    reference force by :func:`scp_wbc.sim.contact.press_torque`, then ``mj_step`` is timed."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
@@ -30,7 +41,7 @@ def run(args: argparse.Namespace) -> list[dict]:
     from scp_wbc.sim.task import load_task
 
     robot = load_robot(args.robot)
-    task = load_task(args.task)
+    task = load_task(task_name)
     size = tuple(args.size) if args.size else tuple(task.cameras.size)
     plant = Plant(robot, task, render_size=size)
     target = surface_tool_pose(plant.surface, 0.0, 0.0, 0.005)

@@ -88,7 +88,7 @@ class WholeBodyController:
         self.force_task.set_gains(fc.force_ref, fc.kp, fc.ki, fc.leak, fc.integral_limit, fc.max_force,
                                   fc.contact_threshold)
         self.posture_task.set_gains(c.posture.weight, c.posture.kp, c.posture.kd)
-        self.posture_task.nullspace = c.posture.nullspace
+        self.posture_task.nullspace = c.posture.nullspace and c.frame.active  # no tool task: plain posture
         if c.posture.q_ref is not None:
             if len(c.posture.q_ref) != self.n:
                 raise ValueError(f"controller.posture.q_ref: expected {self.n} values, got {len(c.posture.q_ref)}")
@@ -197,7 +197,7 @@ class WholeBodyController:
         ft.set_target(reference.pose, reference.twist, reference.accel)
         in_contact = contact is not None and contact.active
         if in_contact and not self._was_active and c.estimator.tare_on_contact:
-            self.estimator.tare()
+            self.estimator.tare(state)
         self._was_active = in_contact
         bias = self._damp_comp * dq
         rows_A, rows_b = [], []

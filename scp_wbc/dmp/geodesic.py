@@ -165,8 +165,7 @@ class GeodesicQuaternionDMP:
         k = max(1, int(np.ceil(min(sigma_max, cfg.max_phase) * cfg.n_steps - 1e-9)))
         q0 = self.start if q0 is None else Q.normalize(q0)
         eta0 = self.start_eta if eta0 is None else np.asarray(eta0, float)
-        if np.dot(q0, self.goal) < 0:
-            q0 = -q0
+        # the sign of q0 is kept along the rollout (the error term takes the shorter arc)
         _, X, _ = basis(cfg)
         f = X[: k + 1] @ self.weights
         q, eta, deta = _integrate(q0, eta0, self.goal, f, 1.0 / cfg.n_steps, cfg.alpha_z, cfg.beta, k)

@@ -267,7 +267,7 @@ class ScriptedOperator:
                                             pc.free_speed, "transfer"))
                     moves.append(self._free(lane.start, lane.start, lift, c.hover, yaw_target, yaw_target, tilt,
                                             tilt, pc.free_speed * 0.4, "descend"))
-                    moves.append(Move(lane.start, lane.start, 0.0, 0.0, yaw_target, yaw_target, tilt, tilt, True,
+                    moves.append(Move(lane.start, lane.start, c.hover, 0.0, yaw_target, yaw_target, tilt, tilt, True,
                                       c.min_force, self.force_ref, pc.touch_time, -1, "touch"))
                     cur_yaw, cur_tilt = yaw_target, tilt
                 elif np.linalg.norm(lane.start - cur_xy) > 1e-6:

@@ -164,7 +164,8 @@ class _Problem:
         soft = self.W @ soft_assign(phi, self.cfg.n_bins, self.cfg.kappa)
         hard = self.W @ self._onehot(phi)
         e = self.cfg.eps
-        return float(np.sum(kl_divergence(soft, self.raw_soft, e))), float(np.sum(kl_divergence(hard, self.raw_hard, e)))
+        kl_soft = float(np.sum(kl_divergence(soft, self.raw_soft, e)))
+        return kl_soft, float(np.sum(kl_divergence(hard, self.raw_hard, e)))
 
     def fun_grad(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         self.evals += 1

@@ -44,8 +44,9 @@ def _parent_joint(frame: pin.Frame) -> int:
 
 
 def arm_mujoco_model(robot: RobotModel, frames: Iterable[str] | None = None):
-    """MuJoCo model of the robot's resolved URDF, root at ``robot.base_pose``, with a site named
-    after each Pinocchio frame in ``frames`` (default: the tool frame) at the same placement.
+    """MuJoCo model of the robot's resolved URDF, root at ``robot.base_pose``, joint ranges from
+    ``robot.q_min``/``q_max``, with a site named after each Pinocchio frame in ``frames`` (default:
+    the tool frame) at its current placement (rebuild after ``robot.set_tool``).
 
     Returns ``mujoco.MjModel``. Frames attached to the universe are not supported (raise ValueError).
     """
@@ -63,6 +64,11 @@ def arm_mujoco_model(robot: RobotModel, frames: Iterable[str] | None = None):
             T = base @ T
             body.pos = T[:3, 3]
             body.quat = quat_from_matrix(T[:3, :3])
+    for j, name in enumerate(robot.joint_names):  # the robot's limits (YAML overrides included)
+        joint = spec.joint(name)
+        if joint is None:
+            raise ValueError(f"MuJoCo reads no joint '{name}' from {robot.urdf_path.name}")
+        joint.range = [float(robot.q_min[j]), float(robot.q_max[j])]
     # body of each joint, by joint name (the URDF importer names joints and bodies as the URDF does)
     probe = spec.compile()
     joint_body = {probe.joint(j).name: probe.body(probe.jnt_bodyid[j]).name for j in range(probe.njnt)}

@@ -180,6 +180,53 @@ def solve_pose_ik(robot: RobotModel, target: np.ndarray, q0: np.ndarray | None =
     return ik.solve(target, q0=q0, seed=seed)
 
 
+class MinkPoseIK:
+    """The same pose IK with mink on the MuJoCo model of the robot's URDF (independent engine, used
+    to cross-check placo and as a benchmark peer). The tool is a MuJoCo site at the tool frame.
+
+    Joint limits: ``mink.ConfigurationLimit``; steps ``solve_ik`` (daqp) at ``dt`` until the
+    errors are below the tolerances or ``max_iterations``.
+    """
+
+    def __init__(self, robot: RobotModel, *, pos_tol: float = 1e-5, ori_tol_deg: float = 0.01,
+                 max_iterations: int = 400, dt: float = 0.1, damping: float = 1e-6):
+        import mink
+
+        from scp_wbc.robot.check import arm_mujoco_model, qpos_indices
+
+        self.robot = robot
+        self.model = arm_mujoco_model(robot)
+        self.idx = qpos_indices(self.model, robot)
+        self.pos_tol, self.ori_tol = float(pos_tol), float(np.radians(ori_tol_deg))
+        self.max_iterations, self.dt, self.damping = int(max_iterations), float(dt), float(damping)
+        self.configuration = mink.Configuration(self.model)
+        self.task = mink.FrameTask(robot.tool_frame, "site", position_cost=1.0, orientation_cost=1.0)
+        self.limits = [mink.ConfigurationLimit(self.model)]
+
+    def solve(self, target: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
+        """Tool pose ``target`` (4x4, world) from ``q0`` (default ``robot.q_home``); no restarts."""
+        import mink
+
+        target = check_pose(target)
+        q_full = np.zeros(self.model.nq)
+        q_full[self.idx] = self.robot.q_home if q0 is None else np.asarray(q0, float)
+        cfg = self.configuration
+        cfg.update(q_full)
+        self.task.set_target(mink.SE3.from_matrix(target))
+        it = 0
+        for it in range(1, self.max_iterations + 1):
+            v = mink.solve_ik(cfg, [self.task], self.dt, solver="daqp", damping=self.damping, limits=self.limits)
+            cfg.integrate_inplace(v, self.dt)
+            err = self.task.compute_error(cfg)
+            if np.linalg.norm(err[:3]) < self.pos_tol and np.linalg.norm(err[3:]) < self.ori_tol:
+                break
+        T = cfg.get_transform_frame_to_world(self.robot.tool_frame, "site").as_matrix()
+        dp, da = pose_error(T, target)
+        q = cfg.q[self.idx].copy()
+        ok = dp <= 10 * self.pos_tol and da <= 10 * np.degrees(self.ori_tol) and self.robot.within_limits(q, 1e-6)
+        return IKResult(q=q, pos_err=dp, ori_err_deg=da, iterations=it, success=bool(ok))
+
+
 def reachable(robot: RobotModel, poses: np.ndarray, q0: np.ndarray | None = None, *,
               frame: str | None = None, chain: bool = True, pos_tol: float = 1e-3,
               ori_tol_deg: float = 0.5, restarts: int = 10, seed: int = 0) -> np.ndarray:

@@ -4,11 +4,17 @@ One :class:`Plant` per episode worker. Time step 1 ms (``implicitfast``); joint 
 applied through motor actuators whose ``forcerange`` is the arm's effort limit, so commands are
 clipped as on the real drive. Measured joint torque is the applied actuator torque plus seeded
 Gaussian noise. Contact ground truth comes from ``mj_contactForce``.
+
+Stains are drawn as a texture on the surface's visual mesh: :meth:`Plant.set_stain_texture`
+takes an RGB image covering the surface's local (x, y) rectangle (pixel centres from
+:meth:`Plant.texture_pixel_coords`) and uploads it to the renderer; physics is unaffected.
+
+The plant mounts the task's tool on the robot model it is given (``RobotModel.set_tool``) and
+shares the joint armature with it, so build the controller from the same ``RobotModel``.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import mujoco
@@ -270,9 +276,13 @@ class Plant:
     # ---- rendering and stains ----------------------------------------------------------------
     def _get_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            os.environ.setdefault("MUJOCO_GL", "egl")
             h, w = self.render_size
-            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+            try:
+                self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+            except Exception as exc:  # no OpenGL platform loaded
+                raise RuntimeError(
+                    f"cannot create an offscreen renderer ({exc}); set MUJOCO_GL=egl (or osmesa) "
+                    "before mujoco is first imported") from exc
         return self._renderer
 
     def render(self, camera: str) -> np.ndarray:

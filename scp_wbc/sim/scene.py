@@ -192,7 +192,11 @@ def _add_tool(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: ToolSpec, misma
         j = pad.add_joint(name="sponge_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
                           range=[-s.travel, 0.0], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
                           springref=s.preload / s.stiffness)
-        _set_coef(j, "stiffness", s.stiffness)
+        if np.ndim(j.stiffness) > 0 and len(j.stiffness) >= 3:
+            # polynomial stiffness f(x) = a x + b x^2 + c x^3 (force -f), x = q - springref
+            j.stiffness = [s.stiffness, 0.0, s.stiffness_cubic] + [0.0] * (len(j.stiffness) - 3)
+        else:  # linear spring with the same force at 10 mm of compression
+            _set_coef(j, "stiffness", s.stiffness + s.stiffness_cubic * 1e-4)
         _set_coef(j, "damping", s.damping)
         j.solref_limit = [0.004, 1.0]
         joints = ["sponge_slide"]
@@ -200,7 +204,7 @@ def _add_tool(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: ToolSpec, misma
             # the foam lets the pad tilt to lie flat on the surface: rotational springs about the
             # face centre with the stiffness of a uniform foam layer (k * side^2 / 12)
             for axis, side, jname in (([1, 0, 0], s.size[1], "sponge_tilt_x"), ([0, 1, 0], s.size[0], "sponge_tilt_y")):
-                k_rot = s.tilt_stiffness * s.stiffness * side**2 / 12.0
+                k_rot = s.tilt_stiffness * (s.stiffness + s.stiffness_cubic * 1e-4) * side**2 / 12.0
                 h = pad.add_joint(name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis,
                                   pos=[0, 0, L + s.thickness], range=[-0.35, 0.35],
                                   limited=mujoco.mjtLimited.mjLIMITED_TRUE)

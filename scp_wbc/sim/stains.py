@@ -40,7 +40,8 @@ class StainShape:
 
     ``stroke`` / ``scribble``: ``points`` is the polyline (>= 2 points), ``width`` the trace
     width. ``blob``: ``points[0]`` is the centre, ``radii`` the ellipse semi-axes and
-    ``angle_deg`` the rotation of the first axis from local x.
+    ``angle_deg`` the rotation of the first axis from local x. ``passes``: valid wiping strokes
+    needed to remove a cell of this stain (dried marker may need more than one).
     """
 
     kind: StainKind
@@ -48,6 +49,7 @@ class StainShape:
     width: float = 0.02
     radii: tuple[float, float] = (0.03, 0.02)
     angle_deg: float = 0.0
+    passes: int = 1
 
     def validate(self, source: str) -> None:
         if not self.points:
@@ -55,18 +57,19 @@ class StainShape:
         if self.kind != "blob" and len(self.points) < 2:
             raise StainError(f"{source}: key 'stains.layout.points': a {self.kind} needs >= 2 points")
         check_range(source, "stains.layout.width", self.width, 1e-3, 0.5)
+        check_range(source, "stains.layout.passes", self.passes, 1, 10)
         for i, r in enumerate(self.radii):
             check_range(source, f"stains.layout.radii[{i}]", r, 1e-3, 1.0)
 
     def to_json(self) -> dict[str, Any]:
         return {"kind": self.kind, "points": [[float(x), float(y)] for x, y in self.points],
                 "width": float(self.width), "radii": [float(r) for r in self.radii],
-                "angle_deg": float(self.angle_deg)}
+                "angle_deg": float(self.angle_deg), "passes": int(self.passes)}
 
     @staticmethod
     def from_json(d: dict[str, Any]) -> "StainShape":
         return StainShape(kind=d["kind"], points=[tuple(p) for p in d["points"]], width=float(d["width"]),
-                          radii=tuple(d["radii"]), angle_deg=float(d["angle_deg"]))
+                          radii=tuple(d["radii"]), angle_deg=float(d["angle_deg"]), passes=int(d.get("passes", 1)))
 
     def extent(self) -> tuple[float, float, float, float]:
         """Axis-aligned bounding box ``(x_min, x_max, y_min, y_max)`` of the stain, m."""
@@ -94,6 +97,7 @@ class StainSpec:
         length: (min, max) length of a stroke / extent of a scribble (m).
         blob_radius: (min, max) semi-axis of blobs (m).
         color: RGB in [0, 1] used to draw the stains.
+        passes: (min, max) valid wiping strokes needed to remove a stain (drawn per stain).
         layout: explicit stains (fixed layout); when given, no random stains are drawn.
     """
 
@@ -106,6 +110,7 @@ class StainSpec:
     length: tuple[float, float] = (0.06, 0.16)
     blob_radius: tuple[float, float] = (0.015, 0.035)
     color: tuple[float, float, float] = (0.10, 0.15, 0.75)
+    passes: tuple[int, int] = (1, 2)
     layout: list[StainShape] | None = None
 
     def validate(self, source: str) -> None:
@@ -119,6 +124,8 @@ class StainSpec:
             lo, hi = getattr(self, key)
             if not (0 < lo <= hi):
                 raise StainError(f"{source}: key 'stains.{key}': expected 0 < min <= max, got {(lo, hi)}")
+        if not (1 <= self.passes[0] <= self.passes[1] <= 10):
+            raise StainError(f"{source}: key 'stains.passes': expected 1 <= min <= max <= 10, got {self.passes}")
         for i, c in enumerate(self.color):
             check_range(source, f"stains.color[{i}]", c, 0.0, 1.0)
         if self.region is not None:
@@ -191,7 +198,7 @@ def _random_shape(kind: str, spec: StainSpec, rng: np.random.Generator) -> Stain
 
 
 def _translate(s: StainShape, dx: float, dy: float) -> StainShape:
-    return StainShape(s.kind, [(x + dx, y + dy) for x, y in s.points], s.width, s.radii, s.angle_deg)
+    return StainShape(s.kind, [(x + dx, y + dy) for x, y in s.points], s.width, s.radii, s.angle_deg, s.passes)
 
 
 def generate_stains(spec: StainSpec, size: tuple[float, float], rng: np.random.Generator | int,
@@ -223,6 +230,7 @@ def generate_stains(spec: StainSpec, size: tuple[float, float], rng: np.random.G
                              f"{(x0, x1, y0, y1)}")
         cx = rng.uniform(x0 - ex[0], x1 - ex[1])
         cy = rng.uniform(y0 - ex[2], y1 - ex[3])
+        s.passes = int(rng.integers(spec.passes[0], spec.passes[1] + 1))
         out.append(_translate(s, cx, cy))
     return out
 
@@ -260,9 +268,14 @@ def _segment_distance(px, py, pts: np.ndarray) -> np.ndarray:
 
 def rasterize(shapes: Sequence[StainShape], size: tuple[float, float], cell_size: float) -> np.ndarray:
     """Boolean (nx, ny) mask of cells whose centre lies inside any stain."""
+    return rasterize_passes(shapes, size, cell_size) > 0
+
+
+def rasterize_passes(shapes: Sequence[StainShape], size: tuple[float, float], cell_size: float) -> np.ndarray:
+    """(nx, ny) int: wiping passes needed per cell (max over the stains covering it, 0 = clean)."""
     xs, ys = cell_centers(size, cell_size)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
-    mask = np.zeros(X.shape, bool)
+    need = np.zeros(X.shape, np.int32)
     for s in shapes:
         p = np.asarray(s.points, float)
         if s.kind == "blob":
@@ -270,10 +283,11 @@ def rasterize(shapes: Sequence[StainShape], size: tuple[float, float], cell_size
             th = np.deg2rad(s.angle_deg)
             u = (X - c[0]) * np.cos(th) + (Y - c[1]) * np.sin(th)
             v = -(X - c[0]) * np.sin(th) + (Y - c[1]) * np.cos(th)
-            mask |= (u / ra) ** 2 + (v / rb) ** 2 <= 1.0
+            inside = (u / ra) ** 2 + (v / rb) ** 2 <= 1.0
         else:
-            mask |= _segment_distance(X, Y, p) <= s.width / 2
-    return mask
+            inside = _segment_distance(X, Y, p) <= s.width / 2
+        need[inside] = np.maximum(need[inside], int(s.passes))
+    return need
 
 
 def cell_centers(size: tuple[float, float], cell_size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -339,6 +353,8 @@ class StainField:
     ``dirty[i, j]`` is True while the cell centred at ``(xs[i], ys[j])`` is stained.
     ``initial`` is the layout's mask at reset. ``wipe_count[i, j]`` counts the distinct
     in-contact strokes whose footprint passed over the cell (see :meth:`begin_stroke`).
+    ``need[i, j]`` is the number of valid passes still needed (a stain's ``passes``); one valid
+    stroke lowers it by one (once per stroke; every valid update when no stroke is open).
     """
 
     def __init__(self, shapes: Sequence[StainShape], size: tuple[float, float], cell_size: float = 0.005,
@@ -348,12 +364,15 @@ class StainField:
         self.cell_size = float(cell_size)
         self.distance_tol = float(distance_tol)
         self.xs, self.ys = cell_centers(self.size, self.cell_size)
-        self.initial = rasterize(self.shapes, self.size, self.cell_size)
+        self.initial_need = rasterize_passes(self.shapes, self.size, self.cell_size)
+        self.initial = self.initial_need > 0
+        self.need = self.initial_need.copy()
         self.dirty = self.initial.copy()
         self.wipe_count = np.zeros(self.initial.shape, np.int32)
         self.removed_by = np.full(self.initial.shape, -1, np.int32)  # stroke id that removed the cell
         self._stroke = -1
         self._stroke_mask = np.zeros(self.initial.shape, bool)
+        self._valid_mask = np.zeros(self.initial.shape, bool)
         self.version = 0  # increments whenever cells are removed (for redraws)
 
     @classmethod
@@ -376,6 +395,8 @@ class StainField:
         return not self.dirty.any()
 
     def reset(self) -> None:
+        self.need = self.initial_need.copy()
+        self._valid_mask[:] = False
         self.dirty = self.initial.copy()
         self.wipe_count[:] = 0
         self.removed_by[:] = -1
@@ -392,6 +413,7 @@ class StainField:
         """Start counting a new in-contact stroke (cells it covers get ``wipe_count += 1`` once)."""
         self._stroke = int(stroke_id)
         self._stroke_mask[:] = False
+        self._valid_mask[:] = False
 
     def end_stroke(self) -> None:
         self._stroke = -1
@@ -485,10 +507,18 @@ class StainField:
         if not chk.valid:
             return 0
         hit = mask & self.dirty[si, sj]
-        k = int(hit.sum())
+        if self._stroke >= 0:
+            hit &= ~self._valid_mask[si, sj]
+            self._valid_mask[si, sj] |= hit
+        if not hit.any():
+            return 0
+        need = self.need[si, sj]
+        need[hit] -= 1
+        gone = hit & (need <= 0)
+        k = int(gone.sum())
         if k:
-            self.dirty[si, sj] &= ~hit
-            self.removed_by[si, sj][hit] = self._stroke
+            self.dirty[si, sj] &= ~gone
+            self.removed_by[si, sj][gone] = self._stroke
             self.version += 1
         return k
 

@@ -29,12 +29,21 @@ from scp_wbc.config import ConfigError, check_range
 
 @dataclass
 class SpongeSpec:
-    """Sponge pad: ``size`` (x, y) m, ``thickness`` m, compliant travel and spring."""
+    """Sponge pad: ``size`` (x, y) m, ``thickness`` m, compliant travel and spring.
+
+    The foam force for a compression ``d`` (m) is ``k (d + r) + k3 (d + r)^3`` N with
+    ``k = stiffness``, ``k3 = stiffness_cubic`` and ``r = preload / k`` (stiffening like real
+    foam: about 5 N at 4 mm, 30 N at 15 mm with the defaults; see :func:`sponge_force`). The
+    cubic term needs MuJoCo >= 3.4 (polynomial joint stiffness); with older versions the pad
+    uses the linear spring with the same force at 10 mm. ``tilt_stiffness`` scales the pad's
+    rotational springs relative to a uniform foam layer (0: the pad cannot tilt).
+    """
 
     size: tuple[float, float] = (0.10, 0.07)
     thickness: float = 0.03
     pad_mass: float = 0.03
-    stiffness: float = 2000.0
+    stiffness: float = 987.0
+    stiffness_cubic: float = 4.0e6
     damping: float = 12.0
     preload: float = 0.5
     travel: float = 0.02
@@ -49,6 +58,7 @@ class SpongeSpec:
         check_range(source, "tool.sponge.thickness", self.thickness, 0.005, 0.2)
         check_range(source, "tool.sponge.pad_mass", self.pad_mass, 1e-3, 2.0)
         check_range(source, "tool.sponge.stiffness", self.stiffness, 50.0, 1e6)
+        check_range(source, "tool.sponge.stiffness_cubic", self.stiffness_cubic, 0.0, 1e10)
         check_range(source, "tool.sponge.damping", self.damping, 0.0, 1e4)
         check_range(source, "tool.sponge.preload", self.preload, 0.0, 100.0)
         check_range(source, "tool.sponge.travel", self.travel, 1e-3, self.thickness)
@@ -91,6 +101,12 @@ class SqueegeeSpec:
         if self.blade_length / self.segments <= self.blade_width:
             raise ConfigError(f"{source}: key 'tool.squeegee.segments': each segment must be longer than "
                               f"the blade width ({self.blade_length / self.segments:.4f} m <= {self.blade_width} m)")
+
+
+def sponge_force(spec: SpongeSpec, compression) -> np.ndarray:
+    """Foam force (N) of the sponge at ``compression`` (m, >= 0), preload included."""
+    x = np.asarray(compression, float) + spec.preload / spec.stiffness
+    return spec.stiffness * x + spec.stiffness_cubic * x**3
 
 
 def _check_solimp(source: str, key: str, s) -> None:

@@ -88,7 +88,7 @@ class Projection:
     frame: np.ndarray | None = None
 
 
-@dataclass
+@dataclass(eq=False)
 class SurfaceModel:
     """Encoded surface (frame + kernel height function) with demo data for the orientation prior."""
 

@@ -6,6 +6,9 @@ mailbox: a newer state replaces one that has not been sent yet, so a slow viewer
 instead of delaying the loop). With ``threaded=False`` the update is sent in the caller's
 thread, and after an update that took longer than its share of the tick budget the following
 due ticks are skipped until that time has been paid back.
+
+The meshcat connection is not thread-safe: while a threaded ``LiveView`` is open, send scene
+updates only through it (or call :meth:`LiveView.flush` first).
 """
 
 from __future__ import annotations

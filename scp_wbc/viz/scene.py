@@ -101,6 +101,10 @@ class StainTiles:
         keys = sorted(set(zip((ti // self.tile).tolist(), (tj // self.tile).tolist())))
         self.keys: list[tuple[int, int]] = keys
         self.visible = np.ones(len(keys), bool)
+        # tile index of every initially stained cell (-1 elsewhere), for vectorised visibility
+        index = {k: n for n, k in enumerate(keys)}
+        self.tile_of = np.full(self.initial.shape, -1, np.int64)
+        self.tile_of[ti, tj] = [index[(i // self.tile, j // self.tile)] for i, j in zip(ti.tolist(), tj.tolist())]
 
     def name(self, k: int) -> str:
         i, j = self.keys[k]
@@ -127,11 +131,10 @@ class StainTiles:
     def visibility(self, dirty: np.ndarray) -> np.ndarray:
         """(K,) bool: tiles that still hold at least one dirty cell."""
         dirty = np.asarray(dirty, bool)
-        s = self.tile
-        out = np.zeros(len(self.keys), bool)
-        for k, (ti, tj) in enumerate(self.keys):
-            out[k] = bool(dirty[ti * s:(ti + 1) * s, tj * s:(tj + 1) * s].any())
-        return out
+        if dirty.shape != self.initial.shape:
+            raise ValueError(f"stain mask has shape {dirty.shape}, expected {self.initial.shape}")
+        ids = self.tile_of[dirty & self.initial]
+        return np.bincount(ids, minlength=len(self.keys)) > 0
 
 
 class MeshcatScene:
@@ -413,5 +416,5 @@ def scene_for_task(robot: RobotModel, task: Any, *, q: np.ndarray | None = None,
     scene.show_robot(robot.q_home if q is None else q)
     centre = 0.5 * (np.asarray(surface.point(0.0, 0.0), float).reshape(3) + robot.base_pose[:3, 3])
     centre[2] = max(centre[2], 0.35)
-    scene.set_camera(centre + np.array([0.55, -0.9, 0.45]), centre)
+    scene.set_camera(centre + np.array([0.48, -0.8, 0.4]), centre)
     return scene

@@ -26,7 +26,8 @@ def test_fit_accuracy_on_held_out_points(kind, fitted):
     xt, yt, d = truth.project(proj.point)
     rms_mm = 1e3 * np.sqrt(np.mean(d**2))
     ang = np.degrees(np.arccos(np.clip(np.sum(truth.normal(xt, yt) * proj.normal, -1), -1, 1)))
-    print(f"{kind}: rms {rms_mm:.3f} mm, normal rms {np.sqrt(np.mean(ang**2)):.3f} deg, p95 {np.percentile(ang, 95):.3f}")
+    print(f"{kind}: rms {rms_mm:.3f} mm, normal rms {np.sqrt(np.mean(ang**2)):.3f} deg, "
+          f"p95 {np.percentile(ang, 95):.3f}")
     assert rms_mm < 0.5
     assert np.sqrt(np.mean(ang**2)) < 1.0
     assert np.percentile(ang, 95) < 1.0

@@ -88,10 +88,14 @@ def test_method_runs_within_limits(pipeline, method):
     assert log.n_samples > 10
     for name in ("q", "dq", "tau", "tool_pos", "tool_quat", "force_est", "force_gt"):
         assert np.all(np.isfinite(getattr(log, name))), name
-    # limits: applied torque within the effort limits, joints inside their range, speeds bounded
+    # limits: applied torque within the effort limits always; joints inside their range and
+    # speeds within the velocity limits until an unsafe event (a collision impulse) ends the trial
     assert np.all(np.abs(log.tau) <= robot.tau_max * (1 + 1e-6) + 1e-9)
-    assert np.all(log.q >= robot.q_min - 1e-3) and np.all(log.q <= robot.q_max + 1e-3)
-    assert np.all(np.abs(log.dq) <= 1.1 * robot.v_max)
+    t_end = min([e["time"] for e in log.events], default=np.inf)
+    ok = log.time < t_end - 0.02
+    assert ok.sum() > 10
+    assert np.all(log.q[ok] >= robot.q_min - 1e-3) and np.all(log.q[ok] <= robot.q_max + 1e-3)
+    assert np.all(np.abs(log.dq[ok]) <= robot.v_max * (1 + 1e-3))
     m = trial_metrics(log)
     for v in (m.sae_pos_mm, m.sae_ori_deg, m.peak_acc, m.peak_force):
         assert v is None or np.isfinite(v) or np.isnan(v)

@@ -42,13 +42,14 @@ def compute(workdir: Path) -> dict[str, np.ndarray]:
         pol = DiffusionPolicy(cfg, ds.shape_meta)
         pol.normalizer.fit(ds.normalizer_data())
         gen = torch.Generator().manual_seed(0)
-        loss = pol.compute_loss(ds.get_batch(torch.arange(0, 40, 5)), pol.training_randomness(8, gen))
+        with torch.no_grad():
+            loss = pol.compute_loss(ds.get_batch(torch.arange(0, 40, 5)), pol.training_randomness(8, gen))
         b = ds.get_batch([7])
         obs = {"images": {c: v[0].permute(0, 2, 3, 1).numpy() for c, v in b["images"].items()},
                "tool_pos": b["proprio"][0, :, :3].numpy(), "tool_quat": np.tile([0.0, 1.0, 0.0, 0.0], (2, 1)),
                "joint_pos": b["proprio"][0, :, 9:16].numpy()}
         it = pol.predict(obs, seed=0)
-        out[f"{denoiser}_loss"] = np.array(float(loss))
+        out[f"{denoiser}_loss"] = np.array(loss.item())
         out[f"{denoiser}_positions"] = it.positions
         out[f"{denoiser}_quats"] = it.quats
         out[f"{denoiser}_extras"] = np.concatenate([it.force[:, None], it.stiffness[:, None], it.vt_offset], axis=1)

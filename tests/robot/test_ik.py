@@ -6,14 +6,14 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import mink  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from scp_wbc.robot import load_robot  # noqa: E402
-from scp_wbc.robot.check import arm_mujoco_model, qpos_indices  # noqa: E402
-from scp_wbc.robot.ik import IKError, PoseIK, pose_error, reachable, solve_pose_ik, surface_tool_pose  # noqa: E402
+from scp_wbc.robot.check import qpos_indices  # noqa: E402
+from scp_wbc.robot.ik import (IKError, MinkPoseIK, PoseIK, pose_error, reachable, solve_pose_ik,  # noqa: E402
+                              surface_tool_pose)
 
 TOOL = np.eye(4)
 TOOL[:3, 3] = [0.0, 0.01, 0.09]
@@ -36,27 +36,9 @@ def random_targets(robot, rng, k):
     return out
 
 
-def mink_solve(mj_model, robot, target, q0, iterations=400):
-    """Tool pose IK with mink on the MuJoCo model (site 'tool'); returns q (arm order)."""
-    idx = qpos_indices(mj_model, robot)
-    cfg = mink.Configuration(mj_model)
-    q_full = np.zeros(mj_model.nq)
-    q_full[idx] = q0
-    cfg.update(q_full)
-    task = mink.FrameTask(robot.tool_frame, "site", position_cost=1.0, orientation_cost=1.0)
-    task.set_target(mink.SE3.from_matrix(target))
-    limits = [mink.ConfigurationLimit(mj_model)]
-    for _ in range(iterations):
-        v = mink.solve_ik(cfg, [task], 0.1, solver="daqp", damping=1e-6, limits=limits)
-        cfg.integrate_inplace(v, 0.1)
-        err = task.compute_error(cfg)
-        if np.linalg.norm(err[:3]) < 1e-6 and np.linalg.norm(err[3:]) < 1e-5:
-            break
-    return cfg.q[idx].copy(), cfg.get_transform_frame_to_world(robot.tool_frame, "site").as_matrix()
-
-
 def test_placo_and_mink_reach_the_same_tool_pose(robot):
-    mj = arm_mujoco_model(robot)
+    peer = MinkPoseIK(robot)
+    mj = peer.model
     data = mujoco.MjData(mj)
     idx = qpos_indices(mj, robot)
     ik = PoseIK(robot)
@@ -74,8 +56,14 @@ def test_placo_and_mink_reach_the_same_tool_pose(robot):
         dp, da = pose_error(T_mj, target)
         assert dp < 1e-4 and da < 0.05
         # mink on the MuJoCo model, from the same start
-        q_mink, T_mink = mink_solve(mj, robot, target, robot.q_home)
+        res_mink = peer.solve(target, robot.q_home)
+        q_mink = res_mink.q
         assert np.all(q_mink >= robot.q_min - 1e-6) and np.all(q_mink <= robot.q_max + 1e-6)
+        data.qpos[idx] = q_mink
+        mujoco.mj_kinematics(mj, data)
+        T_mink = np.eye(4)
+        T_mink[:3, :3] = data.site_xmat[mj.site(robot.tool_frame).id].reshape(3, 3)
+        T_mink[:3, 3] = data.site_xpos[mj.site(robot.tool_frame).id]
         dp, da = pose_error(T_mink, T_mj)
         assert dp < 1e-3 and da < 0.5, (robot.name, i, dp, da)
         # and pinocchio agrees with mink's answer
@@ -175,3 +163,14 @@ def test_surface_tool_pose_points_tool_z_into_the_surface():
     assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)
     T = surface_tool_pose(Flat(), height=0.0, tilt_deg=30.0)
     assert np.isclose(np.degrees(np.arccos(-T[2, 2])), 30.0)
+
+
+def test_ik_benchmark_figures():
+    import argparse
+
+    from scp_wbc.bench import ik as bench_ik
+
+    figs = {f["figure"]: f for f in bench_ik.run(argparse.Namespace(robot="panda", targets=3, seed=1))}
+    assert {"placo_solve_median", "mink_solve_median", "ratio"} <= set(figs)
+    assert figs["placo_success"]["value"] == 1.0 and figs["mink_success"]["value"] == 1.0
+    assert all(f["bench"] == "ik" and np.isfinite(f["value"]) for f in figs.values())

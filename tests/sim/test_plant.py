@@ -109,12 +109,14 @@ def test_external_wrench_maps_through_the_tool_jacobian(iiwa, whiteboard):
 
 
 def test_sponge_compresses_5_to_15_mm_for_the_contact_force_range(iiwa, whiteboard):
+    from scp_wbc.sim.tools import sponge_force
+
     plant = Plant(iiwa, whiteboard)
     surf = plant.surface
     target = tool_target_on_surface(surf, 0.02, -0.05, 0.01)
     q0 = ik(iiwa, target, iiwa.q_home)
     results = []
-    for force in (10.0, 20.0, 30.0):
+    for force in (5.0, 15.0, 30.0):
         plant.reset(q0)
         states = press(plant, target, force, 1.5)
         fn = np.array([s.force_normal for s in states[-30:]])  # last 0.3 s
@@ -123,12 +125,14 @@ def test_sponge_compresses_5_to_15_mm_for_the_contact_force_range(iiwa, whiteboa
         assert states[-1].in_contact and states[-1].ends_touching == (True, True)
         assert not states[-1].non_tool_contact
         assert np.isfinite(plant.q).all() and np.abs(plant.dq).max() < 0.05
+        # the contact force is the foam's force at the pad's compression
+        assert fn.mean() == pytest.approx(float(sponge_force(whiteboard.tool.sponge, plant.compression()[0])), rel=0.1)
     for force, mean, std, compression in results:
         assert mean == pytest.approx(force, rel=0.08)  # ground truth matches the applied push
-        assert std < 0.1 * force  # steady contact, no chatter
+        assert std < 0.05 * force  # steady contact, no chatter
     comp = np.array([r[3] for r in results])
-    assert 0.004 <= comp[0] <= 0.006  # ~10 N at 5 mm
-    assert 0.013 <= comp[-1] <= 0.016  # ~30 N at 15 mm
+    assert 0.003 <= comp[0] <= 0.006  # ~5 N at 4-5 mm
+    assert 0.0135 <= comp[-1] <= 0.0165  # ~30 N at 15 mm
     assert np.all(np.diff(comp) > 0.003)
 
 

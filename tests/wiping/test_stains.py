@@ -204,3 +204,20 @@ def test_wipe_count_counts_each_stroke_once(whiteboard):
         f.end_stroke()
     assert f.n_remaining == f.n_initial
     assert np.all(f.wipe_count[f.initial] == 2)
+
+
+def test_stubborn_stain_needs_two_valid_strokes(whiteboard):
+    task, surf = whiteboard
+    f = StainField([StainShape("blob", [(0.0, 0.0)], radii=(0.02, 0.02), passes=2)], surf.size, 0.005)
+    T = tool_over(surf, 0.0, 0.0, height=-0.002)
+    f.begin_stroke(0)
+    assert f.update(FakeContact(), T, surf, task.tool, task.contact) == 0
+    assert f.update(FakeContact(), T, surf, task.tool, task.contact) == 0  # same stroke: no second pass
+    f.begin_stroke(1)
+    assert f.update(FakeContact(), T, surf, task.tool, task.contact) == f.n_initial
+    assert f.clean
+
+
+def test_spec_passes_drawn_per_stain():
+    shapes = generate_stains(StainSpec(count=(10, 10), passes=(1, 3)), (0.6, 0.6), 3)
+    assert {s.passes for s in shapes} <= {1, 2, 3} and len({s.passes for s in shapes}) > 1

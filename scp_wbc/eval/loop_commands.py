@@ -1,0 +1,265 @@
+"""``scp-wbc run`` (one closed-loop episode), ``scp-wbc demo`` (what ``make demo`` runs) and
+``scp-wbc report`` (tables and figures from evaluation directories); also adds the learned
+methods (and ``--checkpoint``, ``--workers``, robustness options) to ``scp-wbc eval``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+LEARNED = ("scp", "dp", "mdp", "acp")
+METHOD_CHOICES = ("scp", "dp", "mdp", "acp", "expert")
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _latency(text: str) -> str | float:
+    if text == "measured":
+        return text
+    v = _float(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"latency must be >= 0 s or 'measured', got {text!r}")
+    return v
+
+
+def _add_world_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("robustness (the world differs from the demonstrations)")
+    g.add_argument("--surface-offset-mm", type=_float, default=0.0,
+                   help="move the surface along its normal by this many mm (+ towards the robot)")
+    g.add_argument("--surface-tilt-deg", type=_float, default=0.0, help="tilt the surface about its local x axis")
+    g.add_argument("--torque-noise", type=_float, default=0.0, help="std of the joint-torque sensor noise, N m")
+    g.add_argument("--push", type=_float, nargs=3, default=None, metavar=("FX", "FY", "FZ"),
+                   help="push on the tool (N, world) for 0.2 s, 1 s after the first contact")
+
+
+def _disturbances(args: argparse.Namespace) -> dict[str, Any]:
+    d: dict[str, Any] = {}
+    if getattr(args, "surface_offset_mm", 0.0):
+        d["surface_offset"] = args.surface_offset_mm / 1000.0
+    if getattr(args, "surface_tilt_deg", 0.0):
+        d["surface_tilt_deg"] = args.surface_tilt_deg
+    if getattr(args, "torque_noise", 0.0):
+        if args.torque_noise < 0:
+            raise ValueError(f"--torque-noise must be >= 0, got {args.torque_noise}")
+        d["torque_noise_std"] = args.torque_noise
+    if getattr(args, "push", None):
+        d["push_force"] = tuple(args.push)
+    return d
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run", help="run one closed-loop episode (default: SCP on the whiteboard with the iiwa14)",
+        description="Run one episode: plant at 1 kHz, controller every tick, policy every 8 steps at 10 Hz. "
+                    "Writes DIR/results.json (one record, as eval), DIR/log.npz (run log) and DIR/replay.html "
+                    "(self-contained Meshcat replay). --viz opens a live Meshcat view at a decimated rate.")
+    p.add_argument("--task", default="whiteboard", help="task name in tasks/ or task YAML (default whiteboard)")
+    p.add_argument("--robot", default="iiwa14", help="robot name, robot YAML or URDF (default iiwa14)")
+    p.add_argument("--ee-frame", default=None, help="flange frame (for a bare URDF robot)")
+    p.add_argument("--method", default="scp", choices=METHOD_CHOICES, help="execution method (default scp)")
+    p.add_argument("--checkpoint", default=None,
+                   help="policy checkpoint (default: checkpoints/<task>-<robot>.pt)")
+    p.add_argument("--demos", default=None,
+                   help="demonstration dataset to fit SCP's surface model when none is stored beside the checkpoint")
+    p.add_argument("--seed", type=int, default=0, help="episode seed: stain layout, noise, sampling (default 0)")
+    p.add_argument("--time-budget", type=_float, default=None, help="episode time budget s (default: the task's)")
+    p.add_argument("--latency", type=_latency, default="measured",
+                   help="inference latency accounted in simulated time: 'measured' (default) or seconds")
+    p.add_argument("--out", default=None, help="run directory (default runs/<task>-<robot>-<method>-<time>)")
+    p.add_argument("--viz", action="store_true", help="live Meshcat view (decimated; never slows the loop)")
+    p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
+    _add_world_options(p)
+    p.set_defaults(func=_run)
+
+    d = sub.add_parser(
+        "demo", help="one SCP episode on the windscreen with the committed checkpoint (what `make demo` runs)",
+        description="Runs SCP on the windscreen task with the iiwa14 and checkpoints/windscreen-iiwa14.pt, prints "
+                    "the metrics and where the run directory and the Meshcat replay are. Without a committed "
+                    "checkpoint it runs the scripted operator instead and says so.")
+    d.add_argument("--task", default="windscreen", help="task (default windscreen)")
+    d.add_argument("--robot", default="iiwa14", help="robot (default iiwa14)")
+    d.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    d.add_argument("--out", default=None, help="run directory (default runs/demo-<time>)")
+    d.add_argument("--time-budget", type=_float, default=None, help="episode time budget s (default: the task's)")
+    d.add_argument("--viz", action="store_true", help="live Meshcat view")
+    d.set_defaults(func=_demo)
+
+    r = sub.add_parser(
+        "report", help="paper-style tables (markdown) and figures (PNG) from evaluation directories",
+        description="Reads DIR/results.json (and DIR/logs/*.npz for the curves) of every evaluation directory "
+                    "below the given ones and writes REPORT/report.md, REPORT/table_<task>.md and PNG figures: SAE "
+                    "position/orientation, acceleration profiles and curvature (mean +- std over 10 trajectories).")
+    r.add_argument("--results", nargs="+", required=True, help="evaluation directories (searched recursively)")
+    r.add_argument("--out", default="results", help="report directory (default results/)")
+    r.set_defaults(func=_report)
+
+    _extend_eval(sub)
+
+
+# ---------------------------------------------------------------------------------------------- run
+def _run_dir(out: str | None, stem: str) -> Path:
+    if out:
+        return Path(out)
+    return Path("runs") / f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: str | None, seed: int,
+          time_budget: float | None, latency: Any, out: Path, viz: bool, replay: bool, ee_frame: str | None,
+          disturbances: dict[str, Any]) -> tuple[dict[str, Any], Any, Any]:
+    from scp_wbc import __version__
+    from scp_wbc.eval.commands import results_record
+    from scp_wbc.eval.episode import load_setup, run_trial
+    from scp_wbc.eval.loop_viewer import LoopViewer
+    from scp_wbc.eval.metrics import aggregate, trial_metrics
+    from scp_wbc.eval.runner import Disturbances, LoopConfig
+
+    setup = load_setup(task, robot, method, checkpoint=checkpoint, demos=demos, ee_frame=ee_frame)
+    out.mkdir(parents=True, exist_ok=True)
+    viewer = None
+    if viz or replay:
+        viewer = LoopViewer(live=viz, replay=(out / "replay.html") if replay else None,
+                            on_url=lambda url: print(f"live view: {url}", flush=True))
+    loop = LoopConfig(time_budget=time_budget, latency=latency)
+    try:
+        log, res = run_trial(setup, seed=seed, loop=loop, disturbances=Disturbances(**disturbances), viewer=viewer)
+    finally:
+        if viewer is not None:
+            viewer.close()
+    log.save(out / "log.npz")
+    m = trial_metrics(log)
+    summary = aggregate([[m]])
+    config = {"checkpoint": str(setup.checkpoint) if setup.checkpoint else None, "time_budget": res.time_budget,
+              "latency": latency, "disturbances": disturbances, "runner": "closed_loop", "rtf": res.rtf,
+              "ended": res.ended, "timing": res.timing}
+    rec = results_record(task, robot, method, summary, seed, config)
+    rec["version"] = __version__
+    (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))
+    return rec, m, res
+
+
+def _print_metrics(rec: dict[str, Any], m: Any, res: Any, out: Path, replay: bool) -> None:
+    ok = "yes" if m.success else "no"
+    left = res.log.stains_remaining[-1] if res.log.stains_remaining else "?"
+    print(f"{rec['task']}/{rec['robot']}/{rec['method']}: success {ok} (ended: {res.ended} after {res.sim_time:.1f} s, "
+          f"{left} stain cells left of {res.stains.n_initial}), wipes/cell {_f(m.wipe_times)}, "
+          f"SAE {_f(m.sae_pos_mm)} mm / {_f(m.sae_ori_deg)} deg, peak acc {_f(m.peak_acc)} m/s^2, "
+          f"peak force {_f(m.peak_force)} N, unsafe events {m.unsafe_events}")
+    pol = res.timing.get("policy")
+    extra = f", policy {pol['mean_ms']:.0f} ms/inference" if pol else ""
+    print(f"real-time factor {res.rtf:.2f}{extra}")
+    print(f"run directory: {out}  (results.json, log.npz{', replay.html' if replay else ''})")
+    if replay:
+        print(f"replay: {out / 'replay.html'}")
+
+
+def _f(v: Any) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and v != v) else f"{v:.2f}"
+
+
+def _run(args: argparse.Namespace) -> int:
+    from scp_wbc.eval.episode import MissingCheckpointError
+
+    out = _run_dir(args.out, f"{Path(args.task).stem}-{Path(args.robot).stem}-{args.method}")
+    try:
+        rec, m, res = _play(args.task, args.robot, args.method, checkpoint=args.checkpoint, demos=args.demos,
+                            seed=args.seed, time_budget=args.time_budget, latency=args.latency, out=out,
+                            viz=args.viz, replay=not args.no_replay, ee_frame=args.ee_frame,
+                            disturbances=_disturbances(args))
+    except MissingCheckpointError as exc:
+        print(f"scp-wbc run: {exc}", file=sys.stderr)
+        return 2
+    _print_metrics(rec, m, res, out, not args.no_replay)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from scp_wbc.eval.episode import resolve_checkpoint, MissingCheckpointError
+
+    method = "scp"
+    try:
+        resolve_checkpoint(args.task, args.robot, None)
+    except MissingCheckpointError as exc:
+        method = "expert"
+        print(f"no committed checkpoint yet ({exc}); running the scripted operator instead", flush=True)
+    out = _run_dir(args.out, "demo")
+    print(f"demo: {method} on {args.task} with the {args.robot} (seed {args.seed})", flush=True)
+    rec, m, res = _play(args.task, args.robot, method, checkpoint=None, demos=None, seed=args.seed,
+                        time_budget=args.time_budget, latency="measured", out=out, viz=args.viz, replay=True,
+                        ee_frame=None, disturbances={})
+    _print_metrics(rec, m, res, out, True)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- report
+def _report(args: argparse.Namespace) -> int:
+    from scp_wbc.eval.report import write_report
+
+    paths = write_report([Path(p) for p in args.results], Path(args.out))
+    for p in paths:
+        print(p)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- eval
+def _extend_eval(sub: argparse._SubParsersAction) -> None:
+    """Add the closed-loop methods and their options to ``scp-wbc eval`` when it exists."""
+    p = sub.choices.get("eval") if hasattr(sub, "choices") else None
+    if p is None:
+        return
+    p.add_argument("--checkpoint", default=None,
+                   help="policy checkpoint for scp/dp/mdp/acp (default: checkpoints/<task>-<robot>.pt)")
+    p.add_argument("--demos", default=None, help="demonstrations for SCP's surface model if not beside the checkpoint")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (closed-loop runner)")
+    p.add_argument("--latency", type=_latency, default="measured",
+                   help="inference latency in simulated time: 'measured' (default) or seconds")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="run the expert under the closed-loop runner too (learned methods always are)")
+    _add_world_options(p)
+    original = p.get_default("func")
+    p.epilog = ("Methods: expert (scripted operator), scp, dp, mdp, acp (the learned policy under the "
+                "closed-loop runner; see scp-wbc run).")
+
+    def _eval(args: argparse.Namespace) -> int:
+        if args.method in LEARNED or args.closed_loop or _disturbances(args):
+            return _eval_closed_loop(args)
+        return original(args)
+
+    p.set_defaults(func=_eval)
+
+
+def _eval_closed_loop(args: argparse.Namespace) -> int:
+    from scp_wbc.eval.loop_eval import EvalSpec, evaluate
+
+    if args.method not in METHOD_CHOICES:
+        raise ValueError(f"unknown method {args.method!r}; known: {', '.join(METHOD_CHOICES)}")
+    if args.groups < 1 or args.trials < 1 or args.workers < 1:
+        raise ValueError(f"--groups, --trials and --workers must be >= 1 (got {args.groups}, {args.trials}, "
+                         f"{args.workers})")
+    spec = EvalSpec(task=args.task, robot=args.robot, method=args.method, groups=args.groups, trials=args.trials,
+                    seed=args.seed, checkpoint=args.checkpoint, demos=args.demos, ee_frame=args.ee_frame,
+                    time_budget=args.time_budget, latency=args.latency, workers=args.workers,
+                    save_all_logs=bool(args.save_logs), disturbances=_disturbances(args))
+    from scp_wbc.eval.episode import MissingCheckpointError
+
+    try:
+        rec = evaluate(spec, args.out, progress=not args.no_progress)
+    except MissingCheckpointError as exc:
+        print(f"scp-wbc eval: {exc}", file=sys.stderr)
+        return 2
+    print(f"{rec['task']}/{rec['robot']}/{rec['method']}: success {rec['success_mean']:.2f} +- "
+          f"{rec['success_std']:.2f} over {rec.get('groups')} groups x {args.trials}, AWT {_f(rec['awt'])}, "
+          f"SAE {_f(rec['sae_pos_mm'])} mm / {_f(rec['sae_ori_deg'])} deg, peak acc {_f(rec['peak_acc'])}, "
+          f"unsafe {rec['unsafe_events']} -> {Path(args.out) / 'results.json'}")
+    return 0

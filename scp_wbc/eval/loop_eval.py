@@ -1,0 +1,176 @@
+"""Evaluation of any method under the closed-loop runner: groups x trials, parallel, resumable.
+
+Same trial organisation as :mod:`scp_wbc.eval.trials` (group ``g`` draws its stain layout
+from ``group_seed(S, g)``, trial ``k`` runs with ``trial_seed(S, g, k)``) and the same
+``results.json`` record, so every method's numbers are comparable. Each finished trial is
+appended to ``DIR/trials.jsonl`` at once; a rerun with the same arguments skips the trials
+already there (resume). ``workers`` > 1 runs trials in that many processes. The run logs of
+the first ``keep_logs_per_group`` trials of every group are saved as ``DIR/logs/g{g}_t{k}.npz``
+(the report's curves use 2 per group, as the paper).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+
+@dataclass
+class EvalSpec:
+    """What to evaluate (names or YAML paths) and how."""
+
+    task: str
+    robot: str
+    method: str
+    groups: int = 5
+    trials: int = 20
+    seed: int = 0
+    checkpoint: str | None = None
+    demos: str | None = None
+    ee_frame: str | None = None
+    time_budget: float | None = None
+    latency: str | float = "measured"
+    workers: int = 1
+    keep_logs_per_group: int = 2
+    save_all_logs: bool = False
+    disturbances: dict[str, Any] = field(default_factory=dict)
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _setup(spec: EvalSpec) -> Any:
+    import torch
+
+    from scp_wbc.eval.episode import load_setup
+
+    torch.set_num_threads(1)
+    return load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
+                      ee_frame=spec.ee_frame)
+
+
+def _init_worker(spec_dict: dict[str, Any]) -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    spec = EvalSpec(**spec_dict)
+    _WORKER["spec"] = spec
+    _WORKER["setup"] = _setup(spec)
+
+
+def _layouts(spec: EvalSpec, setup: Any) -> list[Any]:
+    from scp_wbc.eval.trials import group_seed
+    from scp_wbc.sim.stains import generate_stains
+
+    task = setup.task
+    return [generate_stains(task.stains, task.surface.size, np.random.default_rng(group_seed(spec.seed, g)),
+                            task.source) for g in range(spec.groups)]
+
+
+def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
+    from scp_wbc.eval.episode import run_trial
+    from scp_wbc.eval.metrics import trial_metrics
+    from scp_wbc.eval.runner import Disturbances, LoopConfig
+    from scp_wbc.eval.trials import trial_seed
+
+    g, k, out = args
+    spec: EvalSpec = _WORKER["spec"]
+    setup = _WORKER["setup"]
+    if "layouts" not in _WORKER:
+        _WORKER["layouts"] = _layouts(spec, setup)
+    layout = _WORKER["layouts"][g]
+    loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
+    dist = Disturbances(**spec.disturbances)
+    log, res = run_trial(setup, seed=trial_seed(spec.seed, g, k), layout=layout, loop=loop, disturbances=dist,
+                         extra_meta={"group": g, "trial": k})
+    if spec.save_all_logs or k < spec.keep_logs_per_group:
+        log.save(Path(out) / "logs" / f"g{g}_t{k}.npz")
+    m = trial_metrics(log)
+    return {"group": g, "trial": k, **m.to_json(), "rtf": res.rtf, "sim_time": res.sim_time,
+            "ended": res.ended, "policy_ms": res.timing.get("policy", {}).get("mean_ms")}
+
+
+def _done_trials(path: Path, spec: EvalSpec) -> dict[tuple[int, int], dict[str, Any]]:
+    done: dict[tuple[int, int], dict[str, Any]] = {}
+    if not path.is_file():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by a crash
+        if rec.get("group", -1) < spec.groups and rec.get("trial", -1) < spec.trials:
+            done[(int(rec["group"]), int(rec["trial"]))] = rec
+    return done
+
+
+def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
+             on_trial: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Run (or resume) the evaluation; writes ``out/results.json`` and returns its record."""
+    from scp_wbc.eval.commands import results_record
+    from scp_wbc.eval.metrics import TrialMetrics, aggregate
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "logs").mkdir(exist_ok=True)
+    spec_path = out / "spec.json"
+    spec_json = asdict(spec)
+    if spec_path.is_file():
+        old = json.loads(spec_path.read_text())
+        same = {k: old.get(k) for k in ("task", "robot", "method", "seed", "checkpoint")} == \
+            {k: spec_json.get(k) for k in ("task", "robot", "method", "seed", "checkpoint")}
+        if not same:
+            raise ValueError(f"{out} holds an evaluation of {old.get('method')} on {old.get('task')}/"
+                             f"{old.get('robot')} (seed {old.get('seed')}); use another --out")
+    spec_path.write_text(json.dumps(spec_json, indent=1))
+    lines_path = out / "trials.jsonl"
+    done = _done_trials(lines_path, spec)
+    todo = [(g, k, str(out)) for g in range(spec.groups) for k in range(spec.trials) if (g, k) not in done]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.groups * spec.trials, initial=len(done), unit="trial",
+                   desc=f"eval {spec.method} {Path(spec.task).stem}/{Path(spec.robot).stem}")
+
+    def record(rec: dict[str, Any]) -> None:
+        done[(rec["group"], rec["trial"])] = rec
+        with lines_path.open("a") as f:
+            f.write(json.dumps(rec, default=float) + "\n")
+        if bar is not None:
+            bar.update(1)
+        if on_trial is not None:
+            on_trial(rec)
+
+    try:
+        if todo and spec.workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(spec.workers, mp_context=ctx, initializer=_init_worker,
+                                     initargs=(spec_json,)) as pool:
+                futs = [pool.submit(_run_one, a) for a in todo]
+                for f in as_completed(futs):
+                    record(f.result())
+        elif todo:
+            _init_worker(spec_json)
+            for a in todo:
+                record(_run_one(a))
+    finally:
+        if bar is not None:
+            bar.close()
+    fields = set(TrialMetrics.__dataclass_fields__)
+    groups = [[TrialMetrics(**{k: v for k, v in done[(g, k)].items() if k in fields})
+               for k in range(spec.trials) if (g, k) in done] for g in range(spec.groups)]
+    summary = aggregate(groups)
+    rtf = [r.get("rtf") for r in done.values() if r.get("rtf")]
+    config = {"groups": spec.groups, "trials_per_group": spec.trials, "checkpoint": spec.checkpoint,
+              "time_budget": spec.time_budget, "latency": spec.latency, "disturbances": spec.disturbances,
+              "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
+    rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
+    (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))
+    return rec

@@ -1,0 +1,171 @@
+"""Demonstration datasets: content, images showing the stains, crash recovery, bad input; eval CLI."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from scp_wbc.cli import main as cli_main
+from scp_wbc.data.replay_buffer import ReplayBuffer, SchemaMismatchError, demos_schema
+from scp_wbc.expert.demos import DemosError, episode_seed, generate_demos
+from scp_wbc.expert.episode import EpisodeConfig, StainDrawer, start_configuration
+from scp_wbc.robot import load_robot
+from scp_wbc.sim.stains import StainField
+from scp_wbc.sim.task import load_task
+
+BUDGET = 7.0
+
+
+@pytest.fixture(scope="module")
+def small_task_file(tmp_path_factory):
+    """The whiteboard with one fixed small blob under the approach point (short episodes)."""
+    src = Path(load_task("whiteboard").source)
+    data = yaml.safe_load(src.read_text())
+    data["name"] = "whiteboard_small"
+    data["stains"]["layout"] = [{"kind": "blob", "points": [[0.07, 0.1]], "radii": [0.025, 0.02], "passes": 1}]
+    data["episode"]["time_budget"] = BUDGET
+    path = tmp_path_factory.mktemp("task") / "whiteboard_small.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.fixture(scope="module")
+def setup(small_task_file):
+    return load_task(small_task_file), load_robot("iiwa14")
+
+
+@pytest.fixture(scope="module")
+def dataset(setup, tmp_path_factory):
+    task, robot = setup
+    out = tmp_path_factory.mktemp("demos") / "wb.zarr"
+    rep = generate_demos(task, robot, 2, 0, out)
+    return out, rep
+
+
+def test_dataset_layout_and_metadata(dataset, setup):
+    task, robot = setup
+    out, rep = dataset
+    assert rep.episodes == 2 and rep.failed == 0
+    rb = ReplayBuffer.open(out, "r", demos_schema(robot.n, task.cameras.names, task.cameras.size))
+    a = rb.attrs
+    assert a["task"] == "whiteboard_small" and a["robot"] == "iiwa14" and a["low_dim_hz"] == 120.0
+    assert a["image_hz"] == 10.0 and a["camera_names"] == ["wrist", "front", "side"]
+    for i in range(2):
+        ep = rb.get_episode(i)
+        meta = ep.meta
+        assert meta["success"] is True and meta["seed"] == episode_seed(0, i)
+        assert meta["wipe_count"] >= 1.0 and meta["stain_layout"][0]["kind"] == "blob"
+        t = ep.low_dim["time"]
+        # 120 Hz low-dim stream, 10 Hz images aligned to it
+        assert np.median(np.diff(t)) == pytest.approx(1 / 120, abs=1e-3)
+        assert np.allclose(np.diff(ep.obs_time), 0.1, atol=1e-6)
+        np.testing.assert_allclose(t[ep.obs_index], ep.obs_time, atol=1e-9)
+        q = ep.low_dim["tool_quat"]
+        assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-4)
+        assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)  # sign-consistent
+        c = ep.low_dim["in_contact"]
+        assert c.any() and not c[0]
+        # in contact, the estimated and the true normal force agree roughly
+        fe, fg = ep.low_dim["force_est"][c], ep.low_dim["force_gt"][c]
+        assert abs(np.median(fe) - np.median(fg)) < 3.0
+        assert ep.images["front"].shape[1:] == (*task.cameras.size, 3)
+
+
+def _renders(plant, field, drawer, q):
+    """Camera images at ``q`` with the stains drawn and with a clean surface."""
+    plant.reset(q)
+    field.reset()
+    drawer.draw(force=True)
+    stained = {c: plant.render(c).astype(int) for c in plant.camera_names}
+    field.dirty[:] = False
+    field.version += 1
+    drawer.draw()
+    clean = {c: plant.render(c).astype(int) for c in plant.camera_names}
+    return stained, clean
+
+
+def test_images_show_the_stains(dataset, setup):
+    """The first image shows the stain where it is visible; the last (after cleaning) does not."""
+    task, robot = setup
+    out, _ = dataset
+    from scp_wbc.sim.plant import Plant
+
+    ep = ReplayBuffer.open(out, "r").get_episode(0)
+    q = ep.low_dim["joint_pos"].astype(float)
+    plant = Plant(robot, task, render_size=tuple(task.cameras.size))
+    try:
+        field = StainField(task.stains.layout, plant.surface.size, task.stains.cell_size)
+        drawer = StainDrawer(plant, field, task.stains.color)
+        for k, must_show in ((0, True), (-1, False)):
+            stained, clean = _renders(plant, field, drawer, q[ep.obs_index[k]])
+            regions = {c: np.abs(stained[c] - clean[c]).sum(axis=2) > 60 for c in stained}
+            cam = max(regions, key=lambda c: regions[c].sum())
+            region = regions[cam]
+            assert region.sum() > 5, "the stain is visible in a camera"
+            img = ep.images[cam][k].astype(int)
+            d_stained = np.abs(img - stained[cam]).sum(axis=2)[region]
+            d_clean = np.abs(img - clean[cam]).sum(axis=2)[region]
+            if must_show:
+                assert np.mean(d_stained < d_clean) > 0.9
+            else:
+                assert np.mean(d_clean < d_stained) > 0.9
+    finally:
+        plant.close()
+
+
+def test_killed_mid_write_reopens_with_complete_episodes_and_resumes(setup, tmp_path, monkeypatch):
+    task, robot = setup
+    out = tmp_path / "crash.zarr"
+    calls = {"n": 0}
+    real_commit = ReplayBuffer._commit
+
+    def crashing_commit(self, record):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt("killed")
+        return real_commit(self, record)
+
+    monkeypatch.setattr(ReplayBuffer, "_commit", crashing_commit)
+    with pytest.raises(KeyboardInterrupt):
+        generate_demos(task, robot, 2, 5, out, episode_config=EpisodeConfig(time_budget=BUDGET))
+    monkeypatch.setattr(ReplayBuffer, "_commit", real_commit)
+    rb = ReplayBuffer.open(out, "r")
+    assert rb.n_episodes == 1
+    n1 = rb.n_steps
+    assert ReplayBuffer.open(out, "a").read_low_dim("time").shape[0] == n1  # uncommitted payload dropped
+    rep = generate_demos(task, robot, 2, 5, out, episode_config=EpisodeConfig(time_budget=BUDGET))
+    assert rep.episodes == 2 and rep.written == 1
+    rb = ReplayBuffer.open(out, "r")
+    assert [rb.episode_meta(i)["seed"] for i in range(2)] == [episode_seed(5, 0), episode_seed(5, 1)]
+    assert rb.episode_ends[0] == n1
+
+
+def test_bad_input(setup, tmp_path, capsys, small_task_file):
+    task, robot = setup
+    with pytest.raises(DemosError, match="episodes"):
+        generate_demos(task, robot, 0, 0, tmp_path / "x.zarr")
+    other = tmp_path / "other.zarr"
+    ReplayBuffer.create(other, {"task": "x"}, demos_schema(6, ["front"], (32, 32)))
+    with pytest.raises(SchemaMismatchError):
+        generate_demos(task, robot, 1, 0, other)
+    assert cli_main(["demos", "--task", str(small_task_file), "--episodes", "0", "--out", str(tmp_path / "y")]) == 2
+    assert "episodes" in capsys.readouterr().err
+
+
+def test_eval_cli_writes_results(small_task_file, tmp_path):
+    out = tmp_path / "ev"
+    rc = cli_main(["eval", "--task", str(small_task_file), "--robot", "iiwa14", "--method", "expert",
+                   "--groups", "1", "--trials", "1", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    recs = json.loads((out / "results.json").read_text())
+    assert len(recs) == 1
+    r = recs[0]
+    for k in ("task", "robot", "method", "success_mean", "success_std", "awt", "sae_pos_mm", "sae_ori_deg",
+              "peak_acc", "unsafe_events", "trials", "seed", "config", "version"):
+        assert k in r
+    assert r["task"] == "whiteboard_small" and r["method"] == "expert" and r["trials"] == 1
+    assert r["success_mean"] == 1.0 and r["awt"] >= 1.0 and r["unsafe_events"] == 0
+    assert 0.0 < r["sae_pos_mm"] < 15.0 and r["sae_ori_deg"] < 10.0
+    assert cli_main(["eval", "--task", str(small_task_file), "--method", "nope", "--out", str(out)]) == 2
