@@ -9,3 +9,5 @@ damping: 0.5
 friction: 0.0
 # published maximum joint accelerations (rad/s^2)
 acceleration: [8.57, 8.57, 8.74, 11.36, 12.23, 15.72, 15.72]
+# reflected rotor inertia per joint (kg m^2), shared by the plant and the controller model
+armature: 0.02

@@ -11,3 +11,5 @@ damping: 0.5
 friction: 0.0
 # Franka's published joint acceleration limits (rad/s^2)
 acceleration: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]
+# reflected rotor inertia per joint (kg m^2), shared by the plant and the controller model
+armature: 0.02

@@ -1,5 +1,8 @@
-"""Pose DMP: fit AL-DMP + Geo-DMP on a 16-point segment and roll out 0.8 s at 1 kHz,
-side by side with movement_primitives' CartesianDMP imitate + open_loop on the same stroke."""
+"""Pose DMP: fit + 0.8 s rollout at 1 kHz of a 16-point segment, beside movement_primitives.
+
+Fits AL-DMP + Geo-DMP (PoseDMP) and samples the reference at 1 kHz; the peer is
+movement_primitives' CartesianDMP imitate + open_loop on the same stroke (bench extra; reported
+as missing with the reason when the package cannot be imported)."""
 
 from __future__ import annotations
 

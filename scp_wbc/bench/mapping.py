@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import time
 import os
+import time
 
 import numpy as np
 
@@ -31,9 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _setup(seed: int):
+    from scp_wbc import quaternion as Q
     from scp_wbc.sim.surfaces import BumpsSurface, pose_matrix
     from scp_wbc.surface import SurfaceModel
-    from scp_wbc import quaternion as Q
 
     truth = BumpsSurface((0.5, 0.4), pose_matrix((0.6, 0.0, 0.3), (0.0, 0.0, 0.0)))
     rng = np.random.default_rng(seed)

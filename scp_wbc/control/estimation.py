@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 import pinocchio as pin
 
 from scp_wbc.control.state import RobotState
@@ -83,8 +84,8 @@ class MomentumObserver:
         J = state.J[:3] if self.force_only else state.J
         lam2 = self.pinv_damping**2
         A = J @ J.T
-        A[np.diag_indices_from(A)] += lam2
-        F = np.linalg.solve(A, J @ self.external_torque)
+        A.flat[:: A.shape[0] + 1] += lam2
+        F = dposv(A, J @ self.external_torque)[1]
         self.wrench[: F.shape[0]] = F
         if self.force_only:
             self.wrench[3:] = 0.0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +32,8 @@ class Reference:
 
     def is_finite(self) -> bool:
         """True when every number in the reference is finite."""
-        ok = bool(np.isfinite(self.pose).all() and np.isfinite(self.twist).all() and np.isfinite(self.accel).all())
+        # a sum is non-finite iff some entry is (or it overflows, which is just as unusable)
+        ok = math.isfinite(float(self.pose.sum() + self.twist.sum() + self.accel.sum()))
         if self.force_normal is not None:
             ok = ok and bool(np.isfinite(self.force_normal))
         if self.stiffness is not None:
@@ -53,21 +56,20 @@ class ContactFrame:
     active: bool = True
 
     def is_finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.point)) and np.all(np.isfinite(self.normal))
-                    and np.linalg.norm(self.normal) > 1e-9)
+        return math.isfinite(float(self.point.sum() + self.normal.sum())) and float(self.normal @ self.normal) > 1e-18
 
 
 def surface_rotation(normal: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     """(3, 3) world rotation with columns (t1, t2, n): n = unit ``normal``, t1 = ``x_hint``
     projected onto the tangent plane (any tangent if ``x_hint`` is parallel to n), t2 = n x t1."""
     n = np.asarray(normal, float)
-    n = n / np.linalg.norm(n)
-    t1 = np.asarray(x_hint, float) - n * float(n @ x_hint)
-    norm = np.linalg.norm(t1)
-    if norm < 1e-6:
+    n = n * (1.0 / math.sqrt(float(n @ n)))
+    t1 = x_hint - n * float(n @ x_hint)
+    norm2 = float(t1 @ t1)
+    if norm2 < 1e-12:
         t1 = pin.skew(n) @ np.array([1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-        norm = np.linalg.norm(t1)
-    t1 = t1 / norm
+        norm2 = float(t1 @ t1)
+    t1 = t1 * (1.0 / math.sqrt(norm2))
     R = np.empty((3, 3))
     R[:, 0] = t1
     R[:, 1] = pin.skew(n) @ t1

@@ -41,7 +41,7 @@ class DMPConfig:
     alpha_x: float = 4.0
     n_basis: int = 15
     ridge: float = 1e-8
-    n_steps: int = 100
+    n_steps: int = 64
     max_phase: float = 2.0
 
     @property

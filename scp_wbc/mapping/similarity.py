@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from scp_wbc import quaternion as Q
 from scp_wbc.config import ConfigError, check_range
-from scp_wbc.mapping.entropy import bin_centres, direction_angles, kl_divergence, soft_assign
+from scp_wbc.mapping.entropy import bin_centres, direction_angles, exact_histogram, kl_divergence, soft_assign
 from scp_wbc.surface import SurfaceModel
 
 
@@ -281,7 +281,7 @@ class SimilarityMapper:
         mid = len(p) // 2
         kl_global = _global_kl(P, p, frames[mid], cfg)
         return MappingResult(
-            positions=P, quats=Q.make_continuous(quat), uv=uv, normals=normals, intents=p,
+            positions=P, quats=Q.make_continuous(quat, reference=None if q is None else q[0]), uv=uv, normals=normals, intents=p,
             residual=np.linalg.norm(P - p, axis=1), surface_offset=proj.distance, kl_soft=kl_soft,
             kl_exact=kl_exact, kl_exact_initial=kl_init, kl_global=kl_global, loss=loss,
             iterations=iterations, converged=converged,
@@ -289,8 +289,7 @@ class SimilarityMapper:
 
 
 def _global_kl(P: np.ndarray, raw: np.ndarray, frame: np.ndarray, cfg: MappingConfig) -> float:
-    from scp_wbc.mapping.entropy import exact_histogram
-
+    """Exact KL of the whole segment's direction histograms (eq. P^(j)) in one tangent frame."""
     hs = exact_histogram(direction_angles(np.diff(P, axis=0), frame), cfg.n_bins)
     hr = exact_histogram(direction_angles(np.diff(raw, axis=0), frame), cfg.n_bins)
     return float(kl_divergence(hs, hr, cfg.eps))

@@ -60,6 +60,7 @@ class RobotConfig:
     damping: float | list[float] = 0.5
     friction: float | list[float] = 0.0
     acceleration: float | list[float] = 10.0
+    armature: float | list[float] = 0.0
     limits: LimitOverrides = field(default_factory=LimitOverrides)
     description: str = ""
 

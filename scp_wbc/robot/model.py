@@ -197,6 +197,7 @@ def build_robot(cfg: RobotConfig, source: str, yaml_dir: Path) -> RobotModel:
     model.upperPositionLimit[:] = q_max
     model.velocityLimit[:] = v_max
     model.effortLimit[:] = tau_max
+    model.armature[:] = _per_joint(cfg.armature, n, "armature", source)
     q_home = np.asarray(cfg.q_home, float) if cfg.q_home is not None else 0.5 * (q_min + q_max)
     if q_home.shape != (n,):
         raise RobotConfigError(f"{source}: key 'q_home': expected {n} values, got {q_home.size}")

@@ -32,6 +32,12 @@ def tiny_config():
     return _tiny_config
 
 
+@pytest.fixture
+def tiny_overrides() -> list[str]:
+    """The ``key=value`` overrides that turn the cpu preset into the tiny test config."""
+    return list(TINY)
+
+
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
     """Path of a 3-episode synthetic buffer with 16x16 images (2 s episodes, 20 images each)."""

@@ -39,6 +39,7 @@ class FrameTask(Task):
         self.surface_R: np.ndarray | None = None
         self.normal_free = False
         self.normal_damping = 30.0
+        self.last_error = np.zeros(6)
 
     def set_gains(self, weight_tangential: float, weight_normal: float, weight_orientation: float,
                   kp_position: float, kd_position: float | None, kp_orientation: float,
@@ -95,6 +96,7 @@ class FrameTask(Task):
 
     def compute_qp_objective(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         e, _ = self._world_error(state)
+        self.last_error = e
         F = self._frame()
         a_des = self.accel_ref + self.kd * (self.twist_ref - state.twist) - self.kp * e
         target = self._rotate(F, a_des - state.dJdq)
@@ -102,8 +104,10 @@ class FrameTask(Task):
             v_n = F[:, 2] @ state.twist[:3]
             target[2] = -self.normal_damping * v_n - F[:, 2] @ state.dJdq[:3]
         w = self.weights
-        A = self._rotate(F, state.J) * w[:, None]
-        return A, target * w
+        A = self._rotate(F, state.J)
+        A *= w[:, None]
+        target *= w
+        return A, target
 
     def position_error(self, state: RobotState) -> float:
         """Tool position error norm (m)."""

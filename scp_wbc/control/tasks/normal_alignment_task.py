@@ -58,6 +58,7 @@ class NormalAlignmentTask(Task):
         w = state.twist[3:]
         skew_a = pin.skew(a)
         e = self.tangents.T @ (skew_a @ b)
+        self.last_error = e
         de = TL @ w
         skew_w = pin.skew(w)
         adot = skew_w @ a

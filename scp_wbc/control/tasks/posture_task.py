@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from scp_wbc.control.config import critically_damped
 from scp_wbc.control.state import RobotState
@@ -41,6 +42,6 @@ class PostureTask(Task):
             return s * state.eye, s * target
         J = state.J
         JJt = J @ J.T
-        JJt[np.diag_indices_from(JJt)] += self.mu
-        N = state.eye - J.T @ np.linalg.solve(JJt, J)
+        JJt.flat[:: JJt.shape[0] + 1] += self.mu
+        N = state.eye - J.T @ dposv(JJt, J)[1]
         return s * N, s * (N @ target)

@@ -1,0 +1,271 @@
+"""Paper-style tables and figures from evaluation directories (``scp-wbc report``).
+
+Tables (markdown, one per task, as the paper's Tables I-III): per method the success rate
+``mean +- std`` over groups and the AWT over successful trials (``mean +- std`` over groups
+when the per-trial lines are present), plus SAE, peak acceleration and unsafe events.
+
+Figures (PNG, matplotlib Agg), as the paper's Figs. 7-8: for each task, the position and
+orientation SAE during contact and the acceleration and curvature profiles of the tool path,
+each the mean +- std band over 10 trajectories (the first two trials of each of five groups,
+read from ``DIR/logs/g{g}_t{k}.npz``), on the time since the first contact.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: column order of the tables and legend order of the figures
+METHOD_ORDER = ("expert", "dp", "mdp", "acp", "scp")
+LABELS = {"expert": "Expert", "dp": "DP", "mdp": "MDP", "acp": "ACP", "scp": "SCP"}
+COLORS = {"expert": "#555555", "dp": "#d62728", "mdp": "#ff7f0e", "acp": "#2ca02c", "scp": "#1f77b4"}
+TASK_ORDER = ("whiteboard", "freeform", "windscreen")
+
+
+def find_results(dirs: list[Path]) -> list[tuple[Path, dict[str, Any]]]:
+    """Every (directory, record) of the ``results.json`` files below ``dirs``."""
+    out = []
+    for d in dirs:
+        d = Path(d)
+        if not d.exists():
+            raise FileNotFoundError(f"{d}: no such results directory")
+        files = [d] if d.is_file() else sorted(d.rglob("results.json"))
+        for f in files:
+            try:
+                recs = json.loads(f.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise ValueError(f"{f}: not a results.json ({exc})") from exc
+            for r in recs if isinstance(recs, list) else [recs]:
+                out.append((f.parent, r))
+    if not out:
+        raise FileNotFoundError(f"no results.json below {', '.join(str(d) for d in dirs)}")
+    return out
+
+
+def _group_stats(d: Path, key: str = "wipe_times") -> tuple[float | None, float | None]:
+    """Mean and std over groups of the per-group mean of ``key`` over successful trials."""
+    f = d / "trials.jsonl"
+    if not f.is_file():
+        return None, None
+    per: dict[int, list[float]] = defaultdict(list)
+    for line in f.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if r.get("success") and r.get(key) is not None:
+            per[int(r.get("group", 0))].append(float(r[key]))
+    means = [float(np.mean(v)) for v in per.values() if v]
+    if not means:
+        return None, None
+    return float(np.mean(means)), float(np.std(means))
+
+
+def _pm(mean: Any, std: Any, digits: int = 2) -> str:
+    if mean is None:
+        return "--"
+    if std is None:
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} $\\pm$ {std:.{digits}f}"
+
+
+def _num(v: Any, digits: int = 2) -> str:
+    return "--" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{digits}f}"
+
+
+def _sorted_methods(methods: list[str]) -> list[str]:
+    return sorted(methods, key=lambda m: (METHOD_ORDER.index(m) if m in METHOD_ORDER else 99, m))
+
+
+def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
+    """Markdown table of one task (columns: methods)."""
+    methods = _sorted_methods(list(rows))
+    head = "| | " + " | ".join(f"**{LABELS.get(m, m)}**" if m == "scp" else LABELS.get(m, m) for m in methods) + " |"
+    sep = "|---|" + "---|" * len(methods)
+    succ, awt, sp, so, acc, uns, n = [], [], [], [], [], [], []
+    for m in methods:
+        d, r = rows[m]
+        succ.append(_pm(r.get("success_mean"), r.get("success_std")))
+        am, asd = _group_stats(d)
+        awt.append(_pm(am if am is not None else r.get("awt"), asd))
+        sp.append(_num(r.get("sae_pos_mm")))
+        so.append(_num(r.get("sae_ori_deg")))
+        acc.append(_num(r.get("peak_acc")))
+        uns.append(str(r.get("unsafe_events", "--")))
+        n.append(str(r.get("trials", "--")))
+    lines = [f"### {task}", "", head, sep,
+             "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
+             "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
+             "| SAE pos (mm) $\\downarrow$ | " + " | ".join(sp) + " |",
+             "| SAE ori (deg) $\\downarrow$ | " + " | ".join(so) + " |",
+             "| peak acc (m/s$^2$) $\\downarrow$ | " + " | ".join(acc) + " |",
+             "| unsafe events | " + " | ".join(uns) + " |",
+             "| trials | " + " | ".join(n) + " |", ""]
+    return "\n".join(lines)
+
+
+def select_logs(d: Path, per_group: int = 2, groups: int = 5) -> list[Path]:
+    """The first ``per_group`` trial logs of the first ``groups`` groups in ``d/logs``."""
+    pat = re.compile(r"g(\d+)_t(\d+)\.npz$")
+    found: dict[int, list[tuple[int, Path]]] = defaultdict(list)
+    for f in (d / "logs").glob("g*_t*.npz") if (d / "logs").is_dir() else []:
+        m = pat.search(f.name)
+        if m:
+            found[int(m.group(1))].append((int(m.group(2)), f))
+    out = []
+    for g in sorted(found)[:groups]:
+        out.extend(p for _, p in sorted(found[g])[:per_group])
+    return out
+
+
+def log_curves(log: Any, grid: np.ndarray) -> dict[str, np.ndarray]:
+    """SAE (mm, deg), |acceleration| and curvature on ``grid`` (s since the first contact; NaN outside)."""
+    from scp_wbc.eval.metrics import acceleration_profile, curvature_profile
+
+    t = np.asarray(log.time, float)
+    ic = np.asarray(log.in_contact, bool)
+    if not ic.any():
+        return {k: np.full(len(grid), np.nan) for k in ("sae_pos", "sae_ori", "acc", "curv")}
+    t0 = t[np.argmax(ic)]
+    tt = t - t0
+    end = t[len(ic) - 1 - np.argmax(ic[::-1])] - t0
+
+    def on_grid(x_t: np.ndarray, y: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        if mask is not None:
+            y = np.where(mask, y, np.nan)
+        out = np.interp(grid, x_t, y, left=np.nan, right=np.nan)
+        out[grid > end] = np.nan
+        return out
+
+    sae_p = 1e3 * np.abs(np.asarray(log.surface_distance, float))
+    sae_o = np.rad2deg(np.asarray(log.ori_error, float))
+    ta, a = acceleration_profile(log)
+    tc, k = curvature_profile(log)
+    curv = np.interp(grid, tc - t0, k, left=np.nan, right=np.nan) if len(tc) > 1 else np.full(len(grid), np.nan)
+    curv[grid > end] = np.nan
+    return {"sae_pos": on_grid(tt, sae_p, ic), "sae_ori": on_grid(tt, sae_o, ic),
+            "acc": on_grid(np.asarray(ta) - t0, a), "curv": curv}
+
+
+def task_curves(rows: dict[str, tuple[Path, dict[str, Any]]], n_grid: int = 300
+                ) -> tuple[np.ndarray, dict[str, dict[str, np.ndarray]], dict[str, int]]:
+    """Per method: mean and std curves over the selected logs, and how many logs were used."""
+    from scp_wbc.eval.log import RunLog
+
+    logs = {m: [RunLog.load(p) for p in select_logs(d)] for m, (d, _) in rows.items()}
+    durations = []
+    for ls in logs.values():
+        for lg in ls:
+            ic = np.asarray(lg.in_contact, bool)
+            if ic.any():
+                t = np.asarray(lg.time)
+                durations.append(t[len(ic) - 1 - np.argmax(ic[::-1])] - t[np.argmax(ic)])
+    horizon = float(np.median(durations)) if durations else 1.0
+    grid = np.linspace(0.0, max(horizon, 0.1), n_grid)
+    out: dict[str, dict[str, np.ndarray]] = {}
+    counts = {}
+    for m, ls in logs.items():
+        if not ls:
+            continue
+        curves = [log_curves(lg, grid) for lg in ls]
+        stats = {}
+        for key in ("sae_pos", "sae_ori", "acc", "curv"):
+            Y = np.stack([c[key] for c in curves])
+            with np.errstate(all="ignore"), _quiet():
+                stats[key + "_mean"] = np.nanmean(Y, axis=0)
+                stats[key + "_std"] = np.nanstd(Y, axis=0)
+        out[m] = stats
+        counts[m] = len(ls)
+    return grid, out, counts
+
+
+class _quiet:
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        self._w.__exit__(*exc)
+
+
+def plot_task(task: str, grid: np.ndarray, curves: dict[str, dict[str, np.ndarray]], counts: dict[str, int],
+              out: Path) -> list[Path]:
+    """Two PNGs: SAE (position, orientation) and acceleration / curvature, mean +- std bands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for name, keys, ylabels in (("sae", ("sae_pos", "sae_ori"), ("position SAE (mm)", "orientation SAE (deg)")),
+                                ("acc", ("acc", "curv"), ("acceleration (m/s$^2$)", "curvature (1/m)"))):
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        for ax, key, yl in zip(axes, keys, ylabels):
+            for m in _sorted_methods(list(curves)):
+                c = curves[m]
+                mu, sd = c[key + "_mean"], c[key + "_std"]
+                col = COLORS.get(m)
+                ax.plot(grid, mu, color=col, lw=1.4, label=f"{LABELS.get(m, m)} (n={counts[m]})")
+                ax.fill_between(grid, mu - sd, mu + sd, color=col, alpha=0.18, lw=0)
+            ax.set_xlabel("time since first contact (s)")
+            ax.set_ylabel(yl)
+            ax.grid(alpha=0.3)
+            if key == "curv":
+                ax.set_yscale("log")
+        axes[0].legend(fontsize=8)
+        fig.suptitle(f"{task}: mean $\\pm$ std over trajectories (2 per group)")
+        fig.tight_layout()
+        p = out / f"fig_{name}_{task}.png"
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def write_report(dirs: list[Path], out: Path) -> list[Path]:
+    """Write ``out/report.md``, ``out/table_<task>.md``, ``out/fig_*.png``, ``out/results.json``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    found = find_results(dirs)
+    by_task: dict[str, dict[str, tuple[Path, dict[str, Any]]]] = defaultdict(dict)
+    for d, r in found:
+        key = r.get("task", "?") if r.get("robot", "iiwa14") == "iiwa14" else f"{r.get('task')} ({r.get('robot')})"
+        dist = (r.get("config") or {}).get("disturbances") or {}
+        if dist:
+            key += " [" + ", ".join(f"{k}={v}" for k, v in sorted(dist.items())) + "]"
+        by_task[key][r.get("method", "?")] = (d, r)
+    tasks = sorted(by_task, key=lambda t: (TASK_ORDER.index(t.split(" ")[0]) if t.split(" ")[0] in TASK_ORDER
+                                           else 99, t))
+    written: list[Path] = []
+    md = ["# Results", "",
+          "Succ: success rate, mean $\\pm$ std over groups (fixed stain layout per group). AWT: wipes per "
+          "stained cell, successful trials only. SAE: surface-alignment error during contact. Figures: mean "
+          "$\\pm$ std over 10 trajectories (2 per group x 5 groups).", ""]
+    records = []
+    for task in tasks:
+        rows = by_task[task]
+        table = task_table(task, rows)
+        slug = re.sub(r"[^A-Za-z0-9]+", "_", task).strip("_")
+        tp = out / f"table_{slug}.md"
+        tp.write_text(table)
+        written.append(tp)
+        md.append(table)
+        grid, curves, counts = task_curves(rows)
+        if curves:
+            figs = plot_task(slug, grid, curves, counts, out)
+            written.extend(figs)
+            md.extend(f"![{p.stem}]({p.name})" for p in figs)
+            md.append("")
+        records.extend(r for _, r in rows.values())
+    rp = out / "report.md"
+    rp.write_text("\n".join(md) + "\n")
+    (out / "results.json").write_text(json.dumps(records, indent=2, default=float))
+    return [rp, out / "results.json", *written]

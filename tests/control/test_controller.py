@@ -1,0 +1,160 @@
+"""WholeBodyController: fault handling, configuration, impedance mode, status."""
+
+import numpy as np
+import pytest
+
+from pin_plant import PinPlant
+from scp_wbc.config import ConfigError, from_dict
+from scp_wbc.control import ContactFrame, ControllerConfig, Reference, WholeBodyController
+from scp_wbc.control.qp import QPResult
+
+
+def _controller(robot, **kw):
+    ctrl = WholeBodyController(robot, ControllerConfig(**kw))
+    ctrl.reset(robot.q_home)
+    return ctrl
+
+
+def _within_limits(robot, tau):
+    return bool(np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= robot.tau_max))
+
+
+def test_nan_reference_falls_back(robot):
+    ctrl = _controller(robot)
+    T = robot.frame_pose(robot.q_home)
+    T[0, 3] = np.nan
+    dq = np.full(robot.n, 0.2)
+    tau, st = ctrl.update(robot.q_home, dq, None, Reference(pose=T))
+    assert st.fallback and "reference" in st.fallback_reason
+    assert _within_limits(robot, tau)
+    expected = robot.gravity(robot.q_home) + robot.damping * dq - ctrl.config.fallback_damping * dq
+    assert np.allclose(tau, np.clip(expected, -robot.tau_max, robot.tau_max))
+    tau, st = ctrl.update(robot.q_home, dq, None, Reference(pose=robot.frame_pose(robot.q_home),
+                                                            twist=np.full(6, np.inf)))
+    assert st.fallback and _within_limits(robot, tau)
+    cf = ContactFrame(point=np.zeros(3), normal=np.zeros(3))
+    tau, st = ctrl.update(robot.q_home, dq, None, Reference(pose=robot.frame_pose(robot.q_home)), cf)
+    assert st.fallback and _within_limits(robot, tau)
+
+
+def test_nan_state_falls_back(robot):
+    ctrl = _controller(robot)
+    q = robot.q_home.copy()
+    q[2] = np.nan
+    tau, st = ctrl.update(q, np.zeros(robot.n), None, Reference(pose=np.eye(4)))
+    assert st.fallback and _within_limits(robot, tau)
+
+
+def test_injected_solver_failure_falls_back(robot):
+    ctrl = _controller(robot)
+    ref = Reference(pose=robot.frame_pose(robot.q_home))
+    ctrl.fail_next_solve = True
+    tau, st = ctrl.update(robot.q_home, np.zeros(robot.n), None, ref)
+    assert st.fallback and "injected" in st.fallback_reason and _within_limits(robot, tau)
+    tau, st = ctrl.update(robot.q_home, np.zeros(robot.n), None, ref)
+    assert not st.fallback
+
+    def broken(*args):
+        return QPResult(np.full(robot.n, np.nan), True, 1, 0.0, "solved")
+
+    ctrl.qp.solve = broken
+    tau, st = ctrl.update(robot.q_home, np.zeros(robot.n), None, ref)
+    assert st.fallback and _within_limits(robot, tau)
+
+
+def test_infeasible_qp_falls_back_within_torque_limits(robot):
+    """Joint speeds far above v_max cannot be braked within one tick: the QP is infeasible."""
+    ctrl = _controller(robot)
+    dq = 3.0 * robot.v_max
+    tau, st = ctrl.update(robot.q_home, dq, None, Reference(pose=robot.frame_pose(robot.q_home)))
+    assert st.fallback and "qp failed" in st.fallback_reason
+    assert _within_limits(robot, tau)
+
+
+def test_unreachable_reference_stays_finite_and_limited(robot):
+    ctrl = _controller(robot)
+    plant = PinPlant(robot)
+    plant.reset(robot.q_home)
+    T = robot.frame_pose(robot.q_home)
+    T[:3, 3] = [50.0, -50.0, 50.0]
+    for _ in range(500):
+        tau, st = ctrl.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=T))
+        assert not st.fallback and _within_limits(robot, tau)
+        plant.step(tau)
+    assert st.active_limits  # something binds while chasing an unreachable target
+
+
+def test_status_reports_errors_and_stage_times(robot):
+    ctrl = _controller(robot)
+    T = robot.frame_pose(robot.q_home)
+    T[0, 3] += 0.01
+    _, st = ctrl.update(robot.q_home, np.zeros(robot.n), np.zeros(robot.n), Reference(pose=T))
+    assert st.task_errors["position"] == pytest.approx(0.01)
+    assert {"model", "estimator", "tasks", "limits", "qp"} <= set(st.stage_times)
+    assert st.iterations >= 0 and st.solve_time > 0.0 and st.qdd is not None
+
+
+def test_force_task_adds_normal_push(robot):
+    """In contact, the torque carries -J^T n f_cmd on top of the QP's M qdd + h."""
+    ctrl = _controller(robot)
+    T = robot.frame_pose(robot.q_home)
+    n = -T[:3, 2]
+    cf = ContactFrame(point=T[:3, 3], normal=n, active=True)
+    tau, st = ctrl.update(robot.q_home, np.zeros(robot.n), None, Reference(pose=T, force_normal=7.0), cf)
+    assert st.force_command == pytest.approx(7.0)  # feed-forward before the first touch
+    s = ctrl.state
+    tau_qp = s.M @ st.qdd + s.h
+    J = s.J[:3]
+    assert np.allclose(tau - tau_qp, -J.T @ n * 7.0, atol=1e-6)
+
+
+def test_configure_hot_reload_and_yaml():
+    data = {"mode": "qp", "backend": "daqp", "frame": {"kp_position": 100.0, "weight_normal": 2.0},
+            "force": {"force_ref": 12.0}, "limits": {"position_margin": 0.1}}
+    cfg = from_dict(ControllerConfig, data, "task.yaml")
+    assert cfg.frame.kp_position == 100.0 and cfg.force.force_ref == 12.0
+    with pytest.raises(ConfigError, match="controller.frame.kp_positon|kp_positon"):
+        from_dict(ControllerConfig, {"frame": {"kp_positon": 1.0}}, "task.yaml")
+    with pytest.raises(ConfigError, match="position_margin"):
+        from_dict(ControllerConfig, {"limits": {"position_margin": -1.0}}, "task.yaml")
+    with pytest.raises(ConfigError, match="mode"):
+        from_dict(ControllerConfig, {"mode": "admittance"}, "task.yaml")
+    from scp_wbc.robot import load_robot
+
+    robot = load_robot("iiwa14")
+    ctrl = WholeBodyController(robot, cfg)
+    assert ctrl.backend == "daqp"
+    assert ctrl.frame_task.kd[0] == pytest.approx(20.0)  # critically damped default
+    cfg2 = from_dict(ControllerConfig, {"frame": {"kp_position": 400.0, "kd_position": 10.0}}, "b.yaml")
+    ctrl.configure(cfg2)
+    assert ctrl.backend == "proxsuite" and ctrl.frame_task.kd[0] == 10.0
+
+
+def test_backend_argument_overrides_config(robot):
+    ctrl = WholeBodyController(robot, ControllerConfig(), backend="quadprog")
+    tau, st = ctrl.update(robot.q_home, np.zeros(robot.n), None, Reference(pose=robot.frame_pose(robot.q_home)))
+    assert ctrl.backend == "quadprog" and not st.fallback
+
+
+def test_impedance_mode_holds_and_respects_torque_limits(robot):
+    cfg = ControllerConfig(mode="impedance")
+    ctrl = WholeBodyController(robot, cfg)
+    plant = PinPlant(robot)
+    plant.reset(robot.q_home)
+    T0 = robot.frame_pose(robot.q_home)
+    target = T0.copy()
+    target[:3, 3] += [0.03, 0.0, -0.02]
+    stiff = np.array([1500.0, 1500.0, 1500.0, 80.0, 80.0, 80.0])
+    for _ in range(2000):
+        tau, st = ctrl.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=target, stiffness=stiff))
+        assert _within_limits(robot, tau) and not st.fallback
+        plant.step(tau)
+    assert np.linalg.norm(robot.frame_pose(plant.q)[:3, 3] - target[:3, 3]) < 1e-3
+    # a virtual target 10 m away saturates the torques but never exceeds them
+    far = T0.copy()
+    far[:3, 3] += [10.0, 0.0, 0.0]
+    tau, st = ctrl.update(plant.q, plant.dq, None, Reference(pose=far, stiffness=stiff * 10))
+    assert _within_limits(robot, tau) and st.active_limits
+    # softer stiffness gives a proportionally smaller static correction force
+    ctrl.set_mode("qp")
+    assert ctrl.config.mode == "qp"
