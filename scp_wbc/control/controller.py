@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -137,11 +138,11 @@ class WholeBodyController:
 
     def _finish(self, tau: np.ndarray, status: ControlStatus) -> tuple[np.ndarray, ControlStatus]:
         tau_max = self.robot.tau_max
-        if not np.all(np.isfinite(tau)):
+        if not math.isfinite(float(tau.sum())):
             tau = np.zeros(self.n)
             status.fallback, status.fallback_reason = True, status.fallback_reason or "non-finite torque"
-        if np.any(np.abs(tau) > tau_max):
-            tau = np.clip(tau, -tau_max, tau_max)
+        if (np.abs(tau) - tau_max).max() > 0.0:
+            tau = np.minimum(np.maximum(tau, -tau_max), tau_max)
             status.clipped = True
         self._last_tau = tau
         return tau, status
@@ -169,14 +170,14 @@ class WholeBodyController:
         times = status.stage_times
         q = np.asarray(q, float)
         dq = np.asarray(dq, float)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        if not math.isfinite(float(q.sum() + dq.sum())):
             status.fallback, status.fallback_reason = True, "non-finite state"
             return self._finish(self.state.g.copy(), status)
         state = self.state
         state.update(q, dq)
         t1 = perf()
         times["model"] = t1 - t0
-        if tau_measured is not None and np.all(np.isfinite(tau_measured)):
+        if tau_measured is not None and math.isfinite(float(np.sum(tau_measured))):
             self.estimator.update(state, np.asarray(tau_measured, float), self.dt)
         t2 = perf()
         times["estimator"] = t2 - t1
@@ -221,15 +222,17 @@ class WholeBodyController:
             A, b = ft.compute_qp_objective(state)
             rows_A.append(A)
             rows_b.append(b)
-            status.task_errors["position"] = ft.position_error(state)
-            status.task_errors["orientation"] = ft.orientation_error(state)
+            e = ft.last_error
+            status.task_errors["position"] = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            status.task_errors["orientation"] = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
         if in_contact and c.normal_alignment.active:
             at = self.alignment_task
             at.set_surface_rotation(R_s)
             A, b = at.compute_qp_objective(state)
             rows_A.append(A)
             rows_b.append(b)
-            status.task_errors["alignment"] = at.angle_error(state)
+            cos = -float(state.R[:, 2] @ R_s[:, 2])
+            status.task_errors["alignment"] = math.acos(min(1.0, max(-1.0, cos)))
         if c.posture.active:
             A, b = self.posture_task.compute_qp_objective(state)
             rows_A.append(A)
@@ -246,6 +249,7 @@ class WholeBodyController:
         times["tasks"] = t3 - t2
         dt = self.dt
         lb, ub = -self._big, self._big
+        pb = None
         if c.limits.position:
             pb = self.position_limit.compute_bounds(state, dt)
             lb, ub = pb.lower, pb.upper
@@ -276,27 +280,29 @@ class WholeBodyController:
         qdd = res.x
         status.qdd = qdd
         tau = state.M @ qdd + state.h + bias
-        self._record_active(status, qdd, lb, ub, tau)
+        self._record_active(status, qdd, lb, ub, tau, pb)
         out = self._finish(tau, status)
         times["output"] = perf() - t5
         return out
 
     def _record_active(self, status: ControlStatus, qdd: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-                       tau: np.ndarray) -> None:
+                       tau: np.ndarray, pb) -> None:
         tol = 1e-6
         c = self.config.limits
-        box = (qdd >= ub - tol * np.maximum(1.0, np.abs(ub))) | (qdd <= lb + tol * np.maximum(1.0, np.abs(lb)))
         names = status.active_limits
-        if box.any():
-            pb = self.position_limit.compute_bounds(self.state, self.dt) if c.position else None
+        slack = np.minimum(ub - qdd, qdd - lb)
+        if slack.min() <= tol * max(1.0, float(np.abs(ub).max()), float(np.abs(lb).max())):
+            box = (qdd >= ub - tol * np.maximum(1.0, np.abs(ub))) | (qdd <= lb + tol * np.maximum(1.0, np.abs(lb)))
             for i in np.flatnonzero(box):
                 hit_pos = pb is not None and (abs(qdd[i] - pb.upper[i]) <= tol * max(1.0, abs(pb.upper[i]))
                                               or abs(qdd[i] - pb.lower[i]) <= tol * max(1.0, abs(pb.lower[i])))
                 names.append(f"{'position' if hit_pos else 'velocity'}[{i}]")
         if c.torque:
             lim = self.torque_limit.tau_lim
-            for i in np.flatnonzero(np.abs(tau) >= lim * (1.0 - 1e-6)):
-                names.append(f"torque[{i}]")
+            over = np.abs(tau) - lim * (1.0 - 1e-6)
+            if over.max() >= 0.0:
+                for i in np.flatnonzero(over >= 0.0):
+                    names.append(f"torque[{i}]")
 
     def _impedance_tick(self, state: RobotState, reference: Reference, status: ControlStatus,
                         t2: float) -> tuple[np.ndarray, ControlStatus]:

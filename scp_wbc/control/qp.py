@@ -12,6 +12,7 @@ first solve, then calls ``update()`` + ``solve()`` warm-started from the previou
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -112,7 +113,7 @@ class DenseQP:
             res = self._proxsuite(H, g, C, l, u, lb, ub)
         else:
             res = self._qpsolvers(H, g, C, l, u, lb, ub)
-        if res.x is not None and not np.all(np.isfinite(res.x)):
+        if res.x is not None and not math.isfinite(float(res.x.sum())):
             return QPResult(None, False, res.iterations, res.solve_time, "non-finite solution")
         return res
 

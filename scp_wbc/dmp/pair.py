@@ -17,8 +17,9 @@ With ``ds(0) = 0`` (start at rest) the learned start slopes are used, and v = om
 
 Segment hand-over (paper Fig. 3). A segment is planned over the whole intent horizon but
 executed only for its execution window ``[0, t_switch]`` (T_a policy steps). The next intents
-are mapped and the next segment fitted ``lead`` seconds before ``t_switch``, starting from the
-current plan's reference state at ``t_switch`` (:meth:`PoseTrajectory.state_at`), with the
+are mapped and the next segment fitted while the current one still runs (before ``t_switch``;
+the fit needs no future state), starting from the current plan's reference state at
+``t_switch`` (:meth:`PoseTrajectory.state_at`), with the
 timing law starting at that state's path speed. At ``t_switch`` pose, velocity and angular
 velocity are continuous by construction; :func:`splice` optionally cross-fades old and new
 plans over ``blend`` seconds (quintic smoothstep, slerp for orientation) so that the

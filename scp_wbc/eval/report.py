@@ -218,7 +218,8 @@ def plot_task(task: str, grid: np.ndarray, curves: dict[str, dict[str, np.ndarra
             ax.set_xlabel("time since first contact (s)")
             ax.set_ylabel(yl)
             ax.grid(alpha=0.3)
-            if key == "curv":
+            vals = np.concatenate([curves[m][key + "_mean"] for m in curves]) if curves else np.zeros(0)
+            if key == "curv" and np.any(np.isfinite(vals) & (vals > 0)):
                 ax.set_yscale("log")
         axes[0].legend(fontsize=8)
         fig.suptitle(f"{task}: mean $\\pm$ std over trajectories (2 per group)")

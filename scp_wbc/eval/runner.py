@@ -361,7 +361,6 @@ class ClosedLoop:
         from scp_wbc.expert.episode import StainDrawer, start_configuration
         from scp_wbc.sim.stains import SafetyMonitor, StrokeSegmenter
 
-        wall0 = time.perf_counter()
         loop = self.loop
         self._build(seed)
         plant, ctrl, method = self.plant, self.controller, self.method
@@ -408,6 +407,7 @@ class ClosedLoop:
         cmd: Command = method.reference(0.0)
         contact = plant.contact()
         perf = time.perf_counter
+        wall0 = perf()  # the real-time factor counts the loop only (not building the world)
         for k in range(n_ticks):
             t = k * dt
             # -- observations and inference (10 Hz) ---------------------------------------

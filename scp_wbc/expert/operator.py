@@ -66,6 +66,12 @@ class Trajectory:
     normal: np.ndarray       # (N, 3)
     stroke: np.ndarray       # (N,) int
     kinds: list[str] = field(default_factory=list)
+    moves: list[Move] = field(default_factory=list)
+    move_start: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # first sample of each move
+
+    def move_index(self, k: int) -> int:
+        """Index of the move that sample ``k`` belongs to."""
+        return int(np.searchsorted(self.move_start, k, side="right") - 1)
 
     @property
     def n(self) -> int:
@@ -100,7 +106,7 @@ def _smoothstep(u: np.ndarray) -> np.ndarray:
 
 
 def move_duration(length: float, speed: float, ramp: float, rotation: float = 0.0,
-                  angular_speed: float = 0.8) -> float:
+                  angular_speed: float = 1.5) -> float:
     """Duration (s) of a move of ``length`` m at cruise ``speed`` m/s with ``ramp`` s ramps,
     long enough to turn ``rotation`` rad at ``angular_speed`` rad/s."""
     t_lin = length / speed + ramp if length >= speed * ramp else 2 * np.sqrt(length * ramp / speed) + 1e-3
@@ -117,11 +123,15 @@ def sample_moves(moves: list[Move], surface: Any, t0: float, dt: float,
     """
     xs, ys, hs, yaws, tilts, force, active, stroke, kinds = [], [], [], [], [], [], [], [], []
     first_n = 0
+    starts = []
+    count = 0
     for k, m in enumerate(moves):
         n = max(2, int(round(m.duration / dt)) + 1)
         u = _profile(n, m.duration, ramp)
         if k > 0:  # drop the duplicated first sample of later moves
             u = u[1:]
+        starts.append(count)
+        count += len(u)
         xy = m.xy0[None, :] + u[:, None] * (m.xy1 - m.xy0)[None, :]
         xs.append(xy[:, 0])
         ys.append(xy[:, 1])
@@ -163,20 +173,23 @@ def sample_moves(moves: list[Move], surface: Any, t0: float, dt: float,
         w[0], w[-1] = rel[0], rel[-1]
     dw = np.gradient(w, dt, axis=0) if len(pos) > 1 else np.zeros_like(w)
     return Trajectory(t0, dt, pos, rot, np.hstack([vel, w]), np.hstack([acc, dw]), np.concatenate(force),
-                      np.concatenate(active), pt, n_w, np.concatenate(stroke), kinds)
+                      np.concatenate(active), pt, n_w, np.concatenate(stroke), kinds, list(moves),
+                      np.asarray(starts, int))
 
 
 @dataclass
 class OperatorConfig:
     """Operator choreography: ``hover`` m above the surface where force control switches on,
     ``min_force`` N at the start/end of the force ramps, ``max_replans`` plans for stains left
-    over, ``end_hold`` s kept still after the final lift."""
+    over, ``end_hold`` s kept still after the final lift, ``max_rewipes``: how often a sponge lane
+    that still shows stain is wiped back and forth again at once (as a human would)."""
 
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     hover: float = 0.008
     min_force: float = 2.0
     max_replans: int = 6
     end_hold: float = 0.2
+    max_rewipes: int = 2
 
 
 class ScriptedOperator:
@@ -211,6 +224,8 @@ class ScriptedOperator:
         self.finished = False
         self.comfort_yaw = 0.0
         self._stroke_base = 0
+        self._cur_move = -1
+        self._rewipes: dict[int, int] = {}
 
     # ------------------------------------------------------------------ chart helpers
     def chart_state(self, T: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -229,6 +244,7 @@ class ScriptedOperator:
         self.finishing = False
         self.finished = False
         self._stroke_base = 0
+        self._rewipes = {}
         self._replan(tool_pose, t)
 
     def _tilt_for(self, yaw: float, direction: np.ndarray) -> float:
@@ -289,7 +305,50 @@ class ScriptedOperator:
             moves.append(self._free(cur_xy, cur_xy, cur_h, cur_h, cur_yaw, cur_yaw, cur_tilt, cur_tilt,
                                     pc.free_speed, "hold", duration=c.end_hold))
         self._stroke_base = stroke
-        self.traj = sample_moves(moves, self.surface, t, self.dt, start_rot=tool_pose[:3, :3], ramp=pc.ramp_time)
+        self._set_traj(sample_moves(moves, self.surface, t, self.dt, start_rot=tool_pose[:3, :3], ramp=pc.ramp_time))
+
+    def _set_traj(self, traj: Trajectory) -> None:
+        self.traj = traj
+        self._cur_move = -1
+
+    def _lane_dirty(self, m: Move) -> bool:
+        """Stain still visible in the swath of wipe move ``m``."""
+        pts = self.stains.dirty_points()
+        if len(pts) == 0:
+            return False
+        d = m.xy1 - m.xy0
+        L = float(np.linalg.norm(d))
+        if L < 1e-9:
+            return False
+        u = d / L
+        rel = pts - m.xy0
+        along = rel @ u
+        across = rel @ np.array([-u[1], u[0]])
+        hx, hy = self.footprint_half
+        return bool(np.any((along >= -hy) & (along <= L + hy) & (np.abs(across) <= hx - self.stains.cell_size)))
+
+    def _maybe_rewipe(self, t: float, tool_pose: np.ndarray) -> None:
+        """At the end of a sponge lane that still shows stain: wipe it back and forth again."""
+        traj = self.traj
+        k = traj.index(t)
+        mi = traj.move_index(k)
+        if mi == self._cur_move:
+            return
+        prev, self._cur_move = self._cur_move, mi
+        if prev < 0 or self.tool_type != "sponge" or not traj.moves:
+            return
+        m = traj.moves[prev]
+        if m.kind != "wipe" or self._rewipes.get(m.stroke, 0) >= self.config.max_rewipes or not self._lane_dirty(m):
+            return
+        self._rewipes[m.stroke] = self._rewipes.get(m.stroke, 0) + 1
+        back = Move(m.xy1, m.xy0, 0.0, 0.0, m.yaw1, m.yaw0, m.tilt1, m.tilt0, True, m.force1, m.force1,
+                    m.duration, m.stroke, "rewipe")
+        again = Move(m.xy0, m.xy1, 0.0, 0.0, m.yaw0, m.yaw1, m.tilt0, m.tilt1, True, m.force1, m.force1,
+                     m.duration, m.stroke, "wipe")
+        rest = traj.moves[mi:]
+        self._set_traj(sample_moves([back, again, *rest], self.surface, t, self.dt, start_rot=None,
+                                    ramp=self.config.planner.ramp_time))
+        self._cur_move = 0
 
     def _current_tilt(self, T: np.ndarray) -> tuple[np.ndarray, float, float]:
         xy, _, yaw = self.chart_state(T)
@@ -326,6 +385,9 @@ class ScriptedOperator:
             traj = self.traj
         if self.finishing and t >= traj.t_end:
             self.finished = True
+        if not self.finishing:
+            self._maybe_rewipe(t, tool_pose)
+            traj = self.traj
         k = traj.index(t)
         T = np.eye(4)
         T[:3, :3] = traj.rot[k]
@@ -362,7 +424,7 @@ class ScriptedOperator:
         moves.append(self._free(xy, xy, max(h, 0.0), max(lift, h), yaw, yaw, tilt, tilt, pc.free_speed * 0.5, "lift"))
         moves.append(self._free(xy, xy, max(lift, h), max(lift, h), yaw, yaw, tilt, tilt, pc.free_speed, "hold",
                                 duration=self.config.end_hold))
-        self.traj = sample_moves(moves, self.surface, t, self.dt, start_rot=tool_pose[:3, :3], ramp=pc.ramp_time)
+        self._set_traj(sample_moves(moves, self.surface, t, self.dt, start_rot=tool_pose[:3, :3], ramp=pc.ramp_time))
 
     @property
     def done(self) -> bool:

@@ -33,7 +33,7 @@ class PlannerConfig:
     ``ramp_time``: speed ramp at both ends of a move, s; ``free_speed``: speed in the air, m/s.
     """
 
-    speed: tuple[float, float] = (0.06, 0.15)
+    speed: tuple[float, float] = (0.08, 0.18)
     overlap: tuple[float, float] = (1.2, 1.8)
     p_along: float = 0.6
     direction_jitter_deg: float = 15.0
@@ -44,8 +44,8 @@ class PlannerConfig:
     edge_margin: float = 0.02
     touch_time: float = 0.5
     release_time: float = 0.25
-    ramp_time: float = 0.3
-    free_speed: float = 0.15
+    ramp_time: float = 0.25
+    free_speed: float = 0.25
 
     def validate(self, source: str) -> None:
         for key in ("speed", "overlap", "lead", "lift_height"):

@@ -45,7 +45,7 @@ class MappingConfig:
     n_bins: J direction bins; kappa: von Mises concentration of the soft binning (rad^-2 scale);
     window: segments on each side of a point in its local histogram; eps: uniform mixing of
     histograms in the KL. max_iter, gtol, ftol: L-BFGS limits; the loss is optimised in mm^2
-    over tangent-plane millimetres, so gtol is in mm (1e-3: sub-micrometre positions).
+    over tangent-plane millimetres, so gtol is in mm (1e-2: positions within ~5 um of the optimum).
     orientation: "prior" | "blend" | "predicted"; blend: weight of the predicted orientation.
     previous_radius: m, an intent within this distance of a previous intent starts its
     projection from that intent's solution.
@@ -57,7 +57,7 @@ class MappingConfig:
     window: int = 2
     eps: float = 1e-3
     max_iter: int = 60
-    gtol: float = 1e-3
+    gtol: float = 1e-2
     ftol: float = 1e-10
     orientation: Literal["prior", "blend", "predicted"] = "prior"
     blend: float = 0.5
@@ -281,7 +281,8 @@ class SimilarityMapper:
         mid = len(p) // 2
         kl_global = _global_kl(P, p, frames[mid], cfg)
         return MappingResult(
-            positions=P, quats=Q.make_continuous(quat, reference=None if q is None else q[0]), uv=uv, normals=normals, intents=p,
+            positions=P, quats=Q.make_continuous(quat, reference=None if q is None else q[0]), uv=uv,
+            normals=normals, intents=p,
             residual=np.linalg.norm(P - p, axis=1), surface_offset=proj.distance, kl_soft=kl_soft,
             kl_exact=kl_exact, kl_exact_initial=kl_init, kl_global=kl_global, loss=loss,
             iterations=iterations, converged=converged,

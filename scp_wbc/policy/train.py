@@ -77,11 +77,14 @@ def _device(rank: int) -> torch.device:
 
 
 def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0, resume: bool = False,
-          device: str | torch.device | None = None, progress: bool = True) -> TrainResult:
+          device: str | torch.device | None = None, progress: bool = True,
+          stop_at: int | None = None) -> TrainResult:
     """Train a diffusion policy on the replay buffer at ``data`` and write the checkpoint ``out``.
 
     Also writes ``out`` + ``.loss.png`` (loss curves) and ``out`` + ``.log.json`` (history, open-loop
     validation errors). Works in a single process or under torch.distributed (one process per device).
+    ``stop_at`` ends this run after that many total steps (checkpoint saved, resumable); the
+    schedule still spans ``cfg.train.steps``.
 
     Raises:
         ConfigError: bad data / config; CheckpointError: incompatible checkpoint on resume.
@@ -129,6 +132,9 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
             opt.load_state_dict(ck.optimizer)
         if ck.lr_scheduler is not None:
             sched.load_state_dict(ck.lr_scheduler)
+            # the schedule length may have changed (train.steps): use this run's lr at the resumed step
+            for g, base, lam in zip(opt.param_groups, sched.base_lrs, sched.lr_lambdas):
+                g["lr"] = base * lam(sched.last_epoch)
         start = ck.step
         history = ck.extra.get("history", history)
     ema.model.to(dev)
@@ -149,7 +155,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
                dynamic_ncols=True)
     t0, n_done = time.perf_counter(), 0
     policy.train()
-    for step in range(start, tc.steps):
+    end = tc.steps if stop_at is None else min(tc.steps, max(stop_at, start))
+    for step in range(start, end):
         epoch, b = divmod(step, n_batches)
         if epoch != cached_epoch:
             sampler.set_epoch(epoch)
@@ -180,21 +187,21 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
         if rank == 0 and (step + 1) % 10 == 0:
             bar.set_postfix(loss=f"{np.mean(history['loss'][-10:]):.4f}",
                             steps_per_s=f"{n_done / (time.perf_counter() - t0):.2f}")
-        last = step + 1 == tc.steps
+        last = step + 1 == end
         if val_ds is not None and rank == 0 and ((step + 1) % tc.val_every == 0 or last):
             history["val"].append([step + 1, validation_loss(ema.model, val_ds, tc.batch_size, tc.val_batches, seed)])
         if (step + 1) % tc.ckpt_every == 0 and not last:
             save(step + 1)
     bar.close()
     rate = n_done / max(time.perf_counter() - t0, 1e-9)
-    result = TrainResult(checkpoint=out, steps=tc.steps, losses=list(history["loss"]),
+    result = TrainResult(checkpoint=out, steps=end, losses=list(history["loss"]),
                          val_losses=[tuple(v) for v in history["val"]], steps_per_s=rate)
     if rank == 0:
         eval_ds = val_ds if val_ds is not None else ds
         result.open_loop = open_loop_errors(ema.model, eval_ds, n_samples=64, seed=seed)
         history["open_loop"] = result.open_loop
         history["steps_per_s"] = rate
-        save(tc.steps)
+        save(end)
         result.plot = plot_losses(history, out.with_name(out.name + ".loss.png"))
         out.with_name(out.name + ".log.json").write_text(json.dumps(history, indent=1))
     if world > 1:

@@ -39,39 +39,40 @@ class KernelSurface:
 
     def evaluate(self, uv: np.ndarray, grad: bool = False, hessian: bool = False):
         """S at (u, v) (..., 2) -> (...,) m; with ``grad`` also (dS/du, dS/dv) (..., 2); with
-        ``hessian`` also the second derivatives (..., 2, 2) (all analytic)."""
+        ``hessian`` also the second derivatives (..., 2, 2) (all analytic).
+
+        With ``A = sum psi m``, ``B = sum psi``: ``S = A / B``, ``S_a = sum(psi_a (m - S) + psi m_a) / B``
+        and ``S_ab = sum(psi_ab (m - S) + psi_a (m_b - S_b) + psi_b (m_a - S_a)) / B``, where
+        ``psi_u = -2 h du psi``, ``psi_uu = (4 h^2 du^2 - 2 h) psi``, ``psi_uv = 4 h^2 du dv psi``.
+        """
         uv = np.asarray(uv, float)
-        u = uv[..., 0:1]
-        v = uv[..., 1:2]
-        du = u - self.centres[:, 0]  # (..., K)
-        dv = v - self.centres[:, 1]
+        du = uv[..., 0:1] - self.centres[:, 0]  # (..., K)
+        dv = uv[..., 1:2] - self.centres[:, 1]
         h = self.bandwidth
+        au, av = self.slopes[:, 0], self.slopes[:, 1]
         psi = np.exp(-h * (du * du + dv * dv))
         B = np.maximum(psi.sum(axis=-1), 1e-300)
-        au, av = self.slopes[:, 0], self.slopes[:, 1]
         m = self.weights + du * au + dv * av
         S = (psi * m).sum(axis=-1) / B
         if not (grad or hessian):
             return S
-        # psi_u = -2 h du psi ; S_u = sum(psi_u (m - S) + psi a_u) / B
-        q = (-2.0 * h) * psi * (m - S[..., None])
-        Su = ((q * du).sum(axis=-1) + psi @ au) / B
-        Sv = ((q * dv).sum(axis=-1) + psi @ av) / B
+        r = m - S[..., None]
+        hpdu = (h * du) * psi  # -psi_u / 2
+        hpdv = (h * dv) * psi
+        t1 = hpdu * r
+        t2 = hpdv * r
+        Su = (psi @ au - 2.0 * t1.sum(axis=-1)) / B
+        Sv = (psi @ av - 2.0 * t2.sum(axis=-1)) / B
         g = np.stack([Su, Sv], axis=-1)
         if not hessian:
             return S, g
-        # with A = sum psi m: S_ab = (A_ab - S_a B_b - S_b B_a - S B_ab) / B
-        #                          = sum(psi_ab (m - S) + psi_a (a_b - S_b) + psi_b (a_a - S_a)) / B
-        r = m - S[..., None]
-        pu = (-2.0 * h) * du * psi
-        pv = (-2.0 * h) * dv * psi
-        puu = ((4.0 * h * h) * du * du - 2.0 * h) * psi
-        pvv = ((4.0 * h * h) * dv * dv - 2.0 * h) * psi
-        puv = (4.0 * h * h) * du * dv * psi
-        Suu = ((puu * r).sum(-1) + 2.0 * (pu * (au - Su[..., None])).sum(-1)) / B
-        Svv = ((pvv * r).sum(-1) + 2.0 * (pv * (av - Sv[..., None])).sum(-1)) / B
-        Suv = ((puv * r).sum(-1) + (pu * (av - Sv[..., None])).sum(-1) + (pv * (au - Su[..., None])).sum(-1)) / B
-        H = np.stack([np.stack([Suu, Suv], -1), np.stack([Suv, Svv], -1)], -2)
+        hpr = ((h * psi) * r).sum(axis=-1)
+        su, sv = hpdu.sum(axis=-1), hpdv.sum(axis=-1)
+        hdu, hdv = h * du, h * dv
+        Suu = 4.0 * (hdu * t1).sum(-1) - 2.0 * hpr - 4.0 * (hpdu @ au - Su * su)
+        Svv = 4.0 * (hdv * t2).sum(-1) - 2.0 * hpr - 4.0 * (hpdv @ av - Sv * sv)
+        Suv = 4.0 * (hdv * t1).sum(-1) - 2.0 * (hpdu @ av - Sv * su) - 2.0 * (hpdv @ au - Su * sv)
+        H = np.stack([np.stack([Suu, Suv], -1), np.stack([Suv, Svv], -1)], -2) / B[..., None, None]
         return S, g, H
 
     def design(self, uv: np.ndarray, local_model: str) -> np.ndarray:

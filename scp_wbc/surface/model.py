@@ -255,7 +255,11 @@ class SurfaceModel:
             H = np.where(pd[..., None, None], H, JtJ)
             step = -np.linalg.solve(H, Jtr[..., None])[..., 0]
             uv = uv + step
-            if np.max(np.abs(step)) < self.config.projection_tol:
+            size = np.max(np.abs(step))
+            # Newton converges quadratically: after a full-Newton step of size e the error is
+            # ~e^2, so a step below 0.01 sqrt(tol) already leaves an error far below tol
+            tol = self.config.projection_tol
+            if size < tol or (np.all(pd) and size < 0.01 * np.sqrt(tol)):
                 break
         P, _, n, F = self.geometry(uv)
         dist = np.sum((p - P) * n, axis=-1)

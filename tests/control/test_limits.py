@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pin_plant import PinPlant
+from scenarios import make_plant
 from scp_wbc.control import ControllerConfig, Reference, RobotState, WholeBodyController
 from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVelocityLimit
 
@@ -50,62 +50,62 @@ def test_limits_as_inequalities(robot):
     assert np.allclose(state.M @ qdd + state.h + bias, 0.9 * robot.tau_max)
 
 
-def _run(robot, controller, plant, targets, seconds, posture=None):
-    T0 = robot.frame_pose(robot.q_home)
-    n_ticks = int(seconds / plant.dt)
-    worst = dict(q=-np.inf, dq=0.0, tau=0.0)
-    fallbacks = 0
-    per_target = n_ticks // len(targets)
-    for k in range(n_ticks):
-        ref = T0.copy()
-        ref[:3, 3] = targets[min(k // per_target, len(targets) - 1)]
-        tau, status = controller.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=ref), None)
-        assert np.all(np.isfinite(tau))
-        fallbacks += status.fallback
-        worst["tau"] = max(worst["tau"], float(np.max(np.abs(tau) / robot.tau_max)))
-        plant.step(tau)
-        worst["q"] = max(worst["q"], float(np.max(np.maximum(plant.q - robot.q_max, robot.q_min - plant.q))))
-        worst["dq"] = max(worst["dq"], float(np.max(np.abs(plant.dq) / robot.v_max)))
-    return worst, fallbacks
+def _track(robot, plant, worst, tau):
+    worst["tau"] = max(worst["tau"], float(np.max(np.abs(tau) / robot.tau_max)))
+    worst["q"] = max(worst["q"], float(np.max(np.maximum(plant.q - robot.q_max, robot.q_min - plant.q))))
+    worst["dq"] = max(worst["dq"], float(np.max(np.abs(plant.dq) / robot.v_max)))
+    worst["collisions"] += plant.contact().non_tool_contact
 
 
-FAR_TARGETS = [np.array([2.0, 1.5, 1.5]), np.array([-1.5, -2.0, 0.2]), np.array([0.1, 0.0, -1.0]),
-               np.array([0.0, 2.0, 2.0])]
+# far outside the workspace and clear of the task surface (the test is about limits, not collisions)
+FAR_TARGETS = [np.array([2.0, 1.5, 1.5]), np.array([-1.5, -2.0, 0.5]), np.array([-1.0, 1.0, 2.5]),
+               np.array([0.0, -2.0, 2.0])]
 
 
-def test_far_targets_respect_all_limits(robot):
-    """10 s of targets far outside the workspace: q, dq and tau stay inside their limits."""
-    plant = PinPlant(robot)
+@pytest.mark.parametrize("robot_name", ["iiwa14", "panda"])
+def test_far_targets_respect_all_limits_in_plant(robot_name):
+    """10 s in the MuJoCo plant chasing targets far outside the workspace: in every tick q, dq and
+    tau stay inside their limits."""
+    robot, task, plant = make_plant(robot_name, "whiteboard")
     plant.reset(robot.q_home)
-    controller = WholeBodyController(robot, ControllerConfig())
-    worst, fallbacks = _run(robot, controller, plant, FAR_TARGETS, 10.0)
-    assert worst["q"] <= 0.0, worst
-    assert worst["dq"] <= 1.0, worst
-    assert worst["tau"] <= 1.0, worst
-    assert worst["dq"] > 0.5  # it did move fast
-    assert fallbacks == 0
+    controller = WholeBodyController(robot, ControllerConfig(), dt=plant.dt)
+    controller.reset(robot.q_home)
+    T0 = robot.frame_pose(robot.q_home)
+    worst = dict(q=-np.inf, dq=0.0, tau=0.0, collisions=0)
+    per_target = 10000 // len(FAR_TARGETS)
+    for k in range(10000):
+        ref = T0.copy()
+        ref[:3, 3] = FAR_TARGETS[k // per_target]
+        tau, status = controller.update(plant.q, plant.dq, plant.measured_torque(), Reference(pose=ref))
+        assert not status.fallback and np.all(np.isfinite(tau))
+        plant.step(tau)
+        _track(robot, plant, worst, tau)
+    assert worst["collisions"] == 0
+    assert worst["q"] <= 0.0 and worst["dq"] <= 1.0 and worst["tau"] <= 1.0, worst
+    assert worst["dq"] > 0.9  # it did run at full speed
 
 
-def test_posture_beyond_joint_limits_respects_all_limits(robot):
-    """Posture target beyond every joint limit, high gain: the joints run into the limits at full speed."""
-    plant = PinPlant(robot)
+@pytest.mark.parametrize("robot_name", ["iiwa14", "panda"])
+def test_posture_beyond_joint_limits_respects_all_limits_in_plant(robot_name):
+    """Posture targets beyond every joint limit with a high gain (5 s each way): the joints run
+    into the limits at full speed and stop inside them."""
+    robot, task, plant = make_plant(robot_name, "whiteboard")
     plant.reset(robot.q_home)
     cfg = ControllerConfig()
     cfg.frame.active = False
     cfg.posture.weight, cfg.posture.kp = 1.0, 400.0
-    controller = WholeBodyController(robot, cfg)
-    worst_q, worst_dq, worst_tau, closest = -np.inf, 0.0, 0.0, np.inf
-    for phase, sign in enumerate((1.0, -1.0)):
-        controller.posture_task.q_ref = np.where(sign > 0, robot.q_max + 1.0, robot.q_min - 1.0)
+    controller = WholeBodyController(robot, cfg, dt=plant.dt)
+    controller.reset(robot.q_home)
+    worst = dict(q=-np.inf, dq=0.0, tau=0.0, collisions=0)
+    for sign in (1.0, -1.0):
+        controller.posture_task.q_ref = robot.q_max + 1.0 if sign > 0 else robot.q_min - 1.0
         for _ in range(5000):
-            tau, status = controller.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=np.eye(4)))
+            tau, status = controller.update(plant.q, plant.dq, plant.measured_torque(), Reference(pose=np.eye(4)))
             assert not status.fallback
-            worst_tau = max(worst_tau, float(np.max(np.abs(tau) / robot.tau_max)))
             plant.step(tau)
-            worst_q = max(worst_q, float(np.max(np.maximum(plant.q - robot.q_max, robot.q_min - plant.q))))
-            worst_dq = max(worst_dq, float(np.max(np.abs(plant.dq) / robot.v_max)))
+            _track(robot, plant, worst, tau)
         gap = robot.q_max - plant.q if sign > 0 else plant.q - robot.q_min
-        closest = min(closest, float(np.max(gap)))
-    assert worst_q <= 0.0 and worst_dq <= 1.0 and worst_tau <= 1.0
-    assert closest < 0.1  # every joint ended near its limit (inside the margin)
-    assert "position" in " ".join(status.active_limits)
+        assert np.all(gap < 0.1)  # every joint ended at its limit (inside the margin)
+        assert "position" in " ".join(status.active_limits)
+    assert worst["q"] <= 0.0 and worst["dq"] <= 1.0 and worst["tau"] <= 1.0, worst
+    assert worst["dq"] > 0.9

@@ -24,13 +24,18 @@ def test_train_checkpoint_plot_and_exact_resume(tiny_data, tiny_config, tmp_path
 
     assert ck.dataset_fingerprint == ReplayBuffer.open(tiny_data).fingerprint()
     # interrupted after 3 steps, then resumed to 6: same trajectory
-    part = train(tiny_data, apply_overrides(cfg, ["train.steps=3"]), tmp_path / "part.pt", seed=1, progress=False)
+    part = train(tiny_data, cfg, tmp_path / "part.pt", seed=1, progress=False, stop_at=3)
     assert part.losses == pytest.approx(full.losses[:3], rel=1e-6)
+    assert load_checkpoint(tmp_path / "part.pt").step == 3
     resumed = train(tiny_data, cfg, tmp_path / "part.pt", seed=1, resume=True, progress=False)
     assert resumed.losses == pytest.approx(full.losses, rel=1e-5)
     a, b = load_checkpoint(tmp_path / "full.pt"), load_checkpoint(tmp_path / "part.pt")
     for k, v in a.ema_policy.state_dict().items():
         torch.testing.assert_close(b.ema_policy.state_dict()[k], v, rtol=1e-5, atol=1e-6)
+    # extending a finished run continues from its last step
+    longer = train(tiny_data, apply_overrides(cfg, ["train.steps=7"]), tmp_path / "part.pt", seed=1, resume=True,
+                   progress=False)
+    assert len(longer.losses) == 7 and longer.losses[:6] == resumed.losses
     with pytest.raises(CheckpointError, match="seed"):
         train(tiny_data, cfg, tmp_path / "part.pt", seed=2, resume=True, progress=False)
     with pytest.raises(CheckpointError, match="denoiser.type"):

@@ -40,6 +40,7 @@ class FrameTask(Task):
         self.normal_free = False
         self.normal_damping = 30.0
         self.last_error = np.zeros(6)
+        self._R6 = np.zeros((6, 6))
 
     def set_gains(self, weight_tangential: float, weight_normal: float, weight_orientation: float,
                   kp_position: float, kd_position: float | None, kp_orientation: float,
@@ -98,13 +99,18 @@ class FrameTask(Task):
         e, _ = self._world_error(state)
         self.last_error = e
         F = self._frame()
-        a_des = self.accel_ref + self.kd * (self.twist_ref - state.twist) - self.kp * e
-        target = self._rotate(F, a_des - state.dJdq)
-        if self.normal_free and F is not None:
-            v_n = F[:, 2] @ state.twist[:3]
-            target[2] = -self.normal_damping * v_n - F[:, 2] @ state.dJdq[:3]
+        target = self.accel_ref + self.kd * (self.twist_ref - state.twist) - self.kp * e - state.dJdq
         w = self.weights
-        A = self._rotate(F, state.J)
+        if F is None:
+            return state.J * w[:, None], target * w
+        R6 = self._R6
+        R6[:3, :3] = F.T
+        R6[3:, 3:] = F.T
+        A = R6 @ state.J
+        target = R6 @ target
+        if self.normal_free:
+            n = F[:, 2]
+            target[2] = -self.normal_damping * float(n @ state.twist[:3]) - float(n @ state.dJdq[:3])
         A *= w[:, None]
         target *= w
         return A, target

@@ -28,6 +28,7 @@ class NormalAlignmentTask(Task):
         self.set_gains(weight, kp, kd)
         self.normal = np.array([0.0, 0.0, 1.0])
         self.tangents = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+        self._Tt = np.ascontiguousarray(self.tangents.T)
 
     def set_gains(self, weight: float, kp: float, kd: float | None = None) -> None:
         self.weight = weight
@@ -38,6 +39,7 @@ class NormalAlignmentTask(Task):
         """Surface frame (3, 3) with columns (t1, t2, n), world."""
         self.normal = R[:, 2]
         self.tangents = R[:, :2]
+        self._Tt = np.ascontiguousarray(R[:, :2].T)
 
     def _operator(self, state: RobotState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a = state.R[:, 2]
@@ -53,17 +55,21 @@ class NormalAlignmentTask(Task):
         return self._operator(state)[2] @ state.J[3:]
 
     def compute_qp_objective(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
-        a, b, TL = self._operator(state)
+        a = state.R[:, 2]
+        b = -self.normal
+        Tt = self._Tt
+        TL = np.outer(Tt @ a, b)
+        TL -= float(a @ b) * Tt  # T^T (a b^T - (a.b) I)
         Je = TL @ state.J[3:]
         w = state.twist[3:]
         skew_a = pin.skew(a)
-        e = self.tangents.T @ (skew_a @ b)
+        e = Tt @ (skew_a @ b)
         self.last_error = e
         de = TL @ w
         skew_w = pin.skew(w)
         adot = skew_w @ a
         u = skew_w @ adot - skew_a @ state.dJdq[3:]  # (dJ dq)_w x a + w x (w x a)
-        drift = self.tangents.T @ (pin.skew(u) @ b)
+        drift = Tt @ (pin.skew(u) @ b)
         s = np.sqrt(self.weight)
         return s * Je, s * (-self.kp * e - self.kd * de - drift)
 

@@ -1,0 +1,102 @@
+"""``scp-wbc run``, ``eval`` (closed loop, resumable), ``report`` and the robustness options."""
+
+from __future__ import annotations
+
+import json
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+import pytest
+
+from scp_wbc.cli import main
+
+FIELDS = ("task", "robot", "method", "success_mean", "success_std", "awt", "sae_pos_mm", "sae_ori_deg",
+          "peak_acc", "unsafe_events", "trials", "seed", "config", "version")
+
+
+def test_run_without_checkpoint_names_the_commands(tmp_path, capsys):
+    rc = main(["run", "--task", "freeform", "--method", "dp", "--checkpoint", str(tmp_path / "none.pt"),
+               "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1
+    assert "scp-wbc demos --task freeform" in err[0] and "scp-wbc train" in err[0]
+
+
+def test_run_bad_argument_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--method", "nope"])
+    assert exc.value.code == 2
+
+
+def test_run_expert_writes_record_log_and_replay(tmp_path, capsys):
+    from scp_wbc.eval.log import RunLog
+
+    out = tmp_path / "run"
+    rc = main(["run", "--method", "expert", "--time-budget", "1.5", "--out", str(out)])
+    assert rc == 0
+    recs = json.loads((out / "results.json").read_text())
+    assert len(recs) == 1 and all(k in recs[0] for k in FIELDS)
+    assert recs[0]["method"] == "expert" and recs[0]["trials"] == 1
+    log = RunLog.load(out / "log.npz")
+    assert log.time[-1] == pytest.approx(1.5, abs=0.02)
+    html = (out / "replay.html").read_text()
+    assert len(html) > 10_000 and "meshcat" in html.lower()
+    assert str(out) in capsys.readouterr().out
+
+
+def test_eval_closed_loop_resumes_and_reports(tmp_path):
+    out = tmp_path / "ev"
+    args = ["eval", "--task", "whiteboard", "--method", "expert", "--closed-loop", "--groups", "1", "--trials", "2",
+            "--time-budget", "1.0", "--out", str(out), "--no-progress"]
+    assert main(args) == 0
+    lines = (out / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 2
+    rec = json.loads((out / "results.json").read_text())[0]
+    assert all(k in rec for k in FIELDS) and rec["trials"] == 2
+    # a second call finds both trials done and runs nothing new
+    assert main(args) == 0
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 2
+    assert sorted(p.name for p in (out / "logs").iterdir()) == ["g0_t0.npz", "g0_t1.npz"]
+    rep = tmp_path / "report"
+    assert main(["report", "--results", str(tmp_path), "--out", str(rep)]) == 0
+    md = (rep / "report.md").read_text()
+    assert "### whiteboard" in md and "Succ" in md and "Expert" in md
+    for name in ("fig_sae_whiteboard.png", "fig_acc_whiteboard.png"):
+        assert (rep / name).stat().st_size > 5_000
+
+
+def test_report_without_results_is_an_error(tmp_path, capsys):
+    assert main(["report", "--results", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "no results.json" in capsys.readouterr().err
+
+
+def test_displaced_surface_and_push_reach_the_plant():
+    from scp_wbc.eval.runner import ClosedLoop, Disturbances, LoopConfig, displaced_task
+    from scp_wbc.methods import make_method
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.stains import StainField
+    from scp_wbc.sim.task import load_task
+
+    task = load_task("whiteboard")
+    moved = displaced_task(task, Disturbances(surface_offset=0.004, surface_tilt_deg=3.0))
+    s0, s1 = task.make_surface(), moved.make_surface()
+    p0 = np.asarray(s0.point(0.0, 0.0)).reshape(3)
+    p1 = np.asarray(s1.point(0.0, 0.0)).reshape(3)
+    np.testing.assert_allclose(p1 - p0, 0.004 * np.asarray(s0.normal(0.0, 0.0)).reshape(3), atol=1e-9)
+    ang = np.degrees(np.arccos(np.clip(np.asarray(s0.normal(0, 0)).reshape(3) @ np.asarray(s1.normal(0, 0)).reshape(3), -1, 1)))
+    assert ang == pytest.approx(3.0, abs=1e-6)
+    assert task.surface.pose.xyz != moved.surface.pose.xyz  # the original is untouched
+
+    robot = load_robot("iiwa14")
+    dist = Disturbances(push_force=(0.0, 30.0, 0.0), push_delay=0.3, push_duration=0.2)
+    cl = ClosedLoop(task, robot, make_method("expert"), loop=LoopConfig(time_budget=3.0), disturbances=dist)
+    res = cl.run(StainField.from_spec(task.stains, task.surface.size, 0), seed=0)
+    kinds = [e["event"] for e in res.log.events]
+    assert "push_start" in kinds and "push_end" in kinds
+    t_on = next(e["t"] for e in res.log.events if e["event"] == "push_start")
+    t_off = next(e["t"] for e in res.log.events if e["event"] == "push_end")
+    assert t_off - t_on == pytest.approx(0.2, abs=2e-3)

@@ -1,0 +1,180 @@
+"""Execution methods on hand-made intents (no simulation): what each one does with them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scp_wbc import quaternion as qt
+from scp_wbc.methods import Intents, MethodError, RobotState, make_method
+from scp_wbc.methods.base import interpolate_waypoints
+
+DT = 1e-3
+Q_DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # tool z = world -z
+
+
+def _state(p=(0.5, 0.0, 0.2)) -> RobotState:
+    T = np.eye(4)
+    T[:3, :3] = qt.quat_to_matrix(Q_DOWN)
+    T[:3, 3] = p
+    return RobotState(q=np.zeros(7), dq=np.zeros(7), tool_pose=T, tool_twist=np.zeros(6))
+
+
+def _line_intents(t_obs=0.0, z=0.15, n=16, start=(0.5, 0.0), speed=0.1, jitter=0.0, seed=0) -> Intents:
+    rng = np.random.default_rng(seed)
+    times = t_obs + 0.1 * np.arange(1, n + 1)
+    pos = np.zeros((n, 3))
+    pos[:, 0] = start[0]
+    pos[:, 1] = start[1] + speed * (times - t_obs)
+    pos[:, 2] = z
+    pos += jitter * rng.standard_normal(pos.shape)
+    return Intents(times=times, positions=pos, quats=np.tile(Q_DOWN, (n, 1)),
+                   stiffness=np.full(n, 600.0), target_offset=np.tile([0.0, 0.0, -0.015], (n, 1)))
+
+
+def test_intents_reject_bad_input():
+    with pytest.raises(MethodError):
+        Intents(times=np.array([0.1]), positions=np.zeros((1, 3)), quats=np.tile(Q_DOWN, (1, 1)))
+    bad = np.zeros((3, 3))
+    bad[1, 0] = np.nan
+    with pytest.raises(MethodError):
+        Intents(times=np.array([0.1, 0.2, 0.3]), positions=bad, quats=np.tile(Q_DOWN, (3, 1)))
+    with pytest.raises(MethodError):
+        Intents(times=np.array([0.2, 0.1, 0.3]), positions=np.zeros((3, 3)), quats=np.tile(Q_DOWN, (3, 1)))
+
+
+def test_interpolation_passes_through_waypoints():
+    times = np.array([0.0, 0.1, 0.3])
+    pos = np.array([[0, 0, 0], [0.01, 0, 0], [0.01, 0.02, 0]], float)
+    seg = interpolate_waypoints(times, pos, np.tile(Q_DOWN, (3, 1)), 0.0, DT)
+    for t, p in zip(times, pos):
+        np.testing.assert_allclose(seg.state(t)[0], p, atol=1e-9)
+    np.testing.assert_allclose(seg.state(0.05)[2], [0.1, 0, 0], atol=1e-9)  # 1 cm in 0.1 s
+
+
+def test_dp_starts_at_running_reference_and_reaches_intents():
+    m = make_method("dp")
+    rs = _state()
+    m.reset(None, rs, 0.0)
+    it = _line_intents()
+    seg = m.plan(it, rs, 0.05)
+    # take-over at t = 0.05: the segment starts where the hold reference is
+    np.testing.assert_allclose(seg.positions[0], rs.tool_pose[:3, 3], atol=1e-12)
+    # and goes straight through each intent at its time
+    for t, p in zip(it.times, it.positions):
+        np.testing.assert_allclose(m.reference(t).pose[:3, 3], p, atol=1e-9)
+    # before the take-over the old (hold) segment is still active
+    np.testing.assert_allclose(m.reference(0.049).pose[:3, 3], rs.tool_pose[:3, 3])
+    assert m.controller_overrides()["force"]["active"] is False
+
+
+def test_mdp_is_smooth_where_dp_jumps():
+    """Noisy intents: DP's reference velocity jumps at every waypoint, MDP's DMP stays smooth."""
+    rs = _state((0.5, 0.0, 0.15))
+    accs = {}
+    for name in ("dp", "mdp"):
+        m = make_method(name)
+        m.reset(None, rs, 0.0)
+        seg = m.plan(_line_intents(jitter=0.004, seed=1), rs, 0.05)
+        v = seg.velocities
+        accs[name] = float(np.max(np.linalg.norm(np.diff(v, axis=0), axis=1) / DT))
+    assert accs["mdp"] < 0.2 * accs["dp"], accs
+
+
+def test_mdp_segments_join_with_continuous_velocity():
+    rs = _state((0.5, 0.0, 0.15))
+    m = make_method("mdp")
+    m.reset(None, rs, 0.0)
+    m.plan(_line_intents(0.0), rs, 0.05)
+    v_before = m.reference(0.65).twist[:3]
+    p_before = m.reference(0.65).pose[:3, 3]
+    seg2 = m.plan(_line_intents(0.6, start=(0.5, 0.06)), rs, 0.65)
+    np.testing.assert_allclose(seg2.positions[0], p_before, atol=1e-9)
+    assert np.linalg.norm(seg2.velocities[0] - v_before) < 0.01 * max(np.linalg.norm(v_before), 1e-3) + 1e-6
+
+
+@pytest.fixture(scope="module")
+def plane_prior():
+    from scp_wbc.methods.demo_prior import DemoPrior
+    from scp_wbc.surface import SurfaceModel
+
+    rng = np.random.default_rng(0)
+    xy = rng.uniform([-0.15, -0.2], [0.15, 0.2], (800, 2))
+    pts = np.column_stack([0.5 + xy[:, 0], xy[:, 1], np.full(len(xy), 0.15)])
+    return DemoPrior(SurfaceModel.fit(pts, np.tile(Q_DOWN, (len(pts), 1))), force_ref=9.0, n_points=len(pts))
+
+
+def test_scp_maps_intents_onto_the_surface_and_regulates_force(plane_prior):
+    m = make_method("scp", prior=plane_prior)
+    rs = _state((0.5, 0.0, 0.152))
+    m.reset(None, rs, 0.0)
+    # intents 6 mm off the plane, tilted by 10 deg: mapped onto z = 0.15 with the tool on -n
+    it = _line_intents(z=0.156)
+    tilt = qt.quat_from_rotvec(np.array([np.radians(10), 0, 0]))
+    it.quats = qt.mul(np.tile(tilt, (len(it), 1)), it.quats)
+    seg = m.plan(it, rs, 0.05)
+    np.testing.assert_allclose(seg.mapped_positions[:, 2], 0.15, atol=5e-4)
+    late = seg.index(1.0)
+    assert abs(seg.positions[late, 2] - 0.15) < 1e-3
+    cmd = m.reference(1.0)
+    assert cmd.contact_active and cmd.force_normal == pytest.approx(9.0)
+    np.testing.assert_allclose(cmd.contact_normal, [0, 0, 1], atol=1e-3)
+    # tool axis on the inward normal despite the intents' tilt
+    assert np.degrees(np.arccos(-cmd.pose[2, 2])) < 0.5
+    assert {"mapping", "dmp_fit"} <= set(seg.info["timing"])
+
+
+def test_scp_keeps_approach_intents_in_free_space(plane_prior):
+    m = make_method("scp", prior=plane_prior)
+    rs = _state((0.5, 0.0, 0.2))
+    m.reset(None, rs, 0.0)
+    it = _line_intents(z=0.2, speed=0.0)  # 5 cm above the plane: an approach pose, not a wipe
+    seg = m.plan(it, rs, 0.05)
+    assert np.all(seg.positions[:, 2] > 0.19)
+    assert not m.reference(1.0).contact_active
+    assert m.reference(1.0).force_normal is None
+
+
+def test_scp_reregisters_a_displaced_surface(plane_prior):
+    """Touched points 4 mm above the model: the correction moves the mapped path up by 4 mm."""
+    m = make_method("scp", prior=plane_prior)
+    rs = _state((0.5, 0.0, 0.154))
+    m.reset(None, rs, 0.0)
+    rng = np.random.default_rng(3)
+    touched = np.column_stack([0.5 + rng.uniform(-0.05, 0.05, 60), rng.uniform(-0.05, 0.05, 60), np.full(60, 0.154)])
+    rs.contact_points = touched
+    seg = m.plan(_line_intents(z=0.156), rs, 0.05)
+    np.testing.assert_allclose(seg.mapped_positions[:, 2], 0.154, atol=5e-4)
+    assert seg.info["correction"][0] == pytest.approx(0.004, abs=3e-4)
+
+
+def test_acp_uses_predicted_stiffness_and_virtual_target():
+    m = make_method("acp")
+    rs = _state((0.5, 0.0, 0.15))
+    m.reset(None, rs, 0.0)
+    it = _line_intents()
+    m.plan(it, rs, 0.05)
+    cmd = m.reference(1.0)
+    assert cmd.mode == "impedance"
+    assert cmd.stiffness[2] == pytest.approx(600.0)
+    np.testing.assert_allclose(cmd.virtual_target[:3, 3] - cmd.pose[:3, 3], [0, 0, -0.015], atol=1e-9)
+    with pytest.raises(MethodError):
+        m.plan(Intents(times=it.times, positions=it.positions, quats=it.quats), rs, 0.7)
+
+
+def test_world_stiffness_rotates_the_normal_stiffness():
+    from scp_wbc.eval.runner import world_stiffness
+    from scp_wbc.methods.base import Command
+
+    R = qt.quat_to_matrix(qt.quat_from_rotvec(np.array([np.pi / 2, 0, 0])))  # tool z -> world -y
+    cmd = Command(pose=np.eye(4), twist=np.zeros(6), accel=np.zeros(6), stiffness=np.array([2000, 2000, 500, 60, 60, 60.]),
+                  stiffness_frame=R)
+    K = world_stiffness(cmd)
+    np.testing.assert_allclose(K[:3], [2000, 500, 2000], atol=1e-9)
+
+
+def test_unknown_method_is_a_clear_error():
+    from scp_wbc.methods import UnknownMethodError
+
+    with pytest.raises(UnknownMethodError, match="known: scp"):
+        make_method("nope")
