@@ -175,12 +175,16 @@ class ImpedanceConfig:
 
     ``stiffness`` [N/m x3, N m/rad x3] is the default when a reference carries none;
     damping ``D = 2 damping_ratio sqrt(K Lambda)`` with the task-space inertia diagonal.
+    ``enforce_limits`` passes the impedance torque through the limit QP (joint position viability,
+    velocity and torque limits; unchanged while none binds); otherwise it is only clipped to the
+    torque limits.
     """
 
     stiffness: list[float] = field(default_factory=lambda: [800.0, 800.0, 800.0, 60.0, 60.0, 60.0])
     damping_ratio: float = 1.0
     nullspace_stiffness: float = 10.0
     nullspace_damping: float | None = None
+    enforce_limits: bool = True
 
     def validate(self, source: str) -> None:
         if len(self.stiffness) != 6 or any(k < 0 for k in self.stiffness):

@@ -212,7 +212,8 @@ class WholeBodyController:
             ftask = self.force_task
             ftask.set_contact(contact.point, R_s[:, 2])
             f_est = self.estimator.normal_force(R_s[:, 2])
-            f_cmd = ftask.update(f_est, self.dt, reference.force_normal)
+            f_ref = reference.force_normal if reference.force_normal is not None else c.force.force_ref
+            f_cmd = ftask.update(f_est, self.dt, f_ref)
             bias = bias + ftask.joint_torque(state)
             status.force_command, status.force_estimate = f_cmd, f_est
             status.task_errors["force"] = ftask.force_error()
@@ -247,24 +248,7 @@ class WholeBodyController:
         g = -(A.T @ b)
         t3 = perf()
         times["tasks"] = t3 - t2
-        dt = self.dt
-        lb, ub = -self._big, self._big
-        pb = None
-        if c.limits.position:
-            pb = self.position_limit.compute_bounds(state, dt)
-            lb, ub = pb.lower, pb.upper
-        if c.limits.velocity:
-            vb = self.velocity_limit.compute_bounds(state, dt)
-            lb, ub = np.maximum(lb, vb.lower), np.minimum(ub, vb.upper)
-            if np.any(lb > ub):  # position and velocity bounds disagree: the velocity bound wins
-                bad = lb > ub
-                pick = np.clip(0.5 * (lb + ub), vb.lower, vb.upper)
-                lb, ub = np.where(bad, pick, lb), np.where(bad, pick, ub)
-        if c.limits.torque:
-            tb = self.torque_limit.compute_bounds(state, dt, bias)
-            C, l, u = tb.C, tb.lower, tb.upper
-        else:
-            C, l, u = state.M, -self._big, self._big
+        lb, ub, C, l, u, pb = self._limit_bounds(state, bias)
         t4 = perf()
         times["limits"] = t4 - t3
         if self.fail_next_solve:
@@ -284,6 +268,29 @@ class WholeBodyController:
         out = self._finish(tau, status)
         times["output"] = perf() - t5
         return out
+
+    def _limit_bounds(self, state: RobotState, bias: np.ndarray):
+        """Box bounds (position viability and velocity) and torque rows for this tick."""
+        c = self.config
+        dt = self.dt
+        lb, ub = -self._big, self._big
+        pb = None
+        if c.limits.position:
+            pb = self.position_limit.compute_bounds(state, dt)
+            lb, ub = pb.lower, pb.upper
+        if c.limits.velocity:
+            vb = self.velocity_limit.compute_bounds(state, dt)
+            lb, ub = np.maximum(lb, vb.lower), np.minimum(ub, vb.upper)
+            if (lb > ub).any():  # position and velocity bounds disagree: the velocity bound wins
+                bad = lb > ub
+                pick = np.clip(0.5 * (lb + ub), vb.lower, vb.upper)
+                lb, ub = np.where(bad, pick, lb), np.where(bad, pick, ub)
+        if c.limits.torque:
+            tb = self.torque_limit.compute_bounds(state, dt, bias)
+            C, l, u = tb.C, tb.lower, tb.upper
+        else:
+            C, l, u = state.M, -self._big, self._big
+        return lb, ub, C, l, u, pb
 
     def _record_active(self, status: ControlStatus, qdd: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                        tau: np.ndarray, pb) -> None:
@@ -306,15 +313,39 @@ class WholeBodyController:
 
     def _impedance_tick(self, state: RobotState, reference: Reference, status: ControlStatus,
                         t2: float) -> tuple[np.ndarray, ControlStatus]:
+        """Cartesian impedance torque; with ``impedance.enforce_limits`` it is filtered through the
+        QP ``min (qdd - qdd_imp)^T M (qdd - qdd_imp)`` under all limits, which returns it unchanged
+        while no limit binds."""
+        perf = time.perf_counter
+        times = status.stage_times
         stiffness = reference.stiffness if reference.stiffness is not None else np.asarray(self.config.impedance.stiffness)
-        if np.any(np.asarray(stiffness) < 0):
+        if (np.asarray(stiffness) < 0).any():
             return self._fallback(status, "negative stiffness", state.dq)
-        tau = self.impedance.compute(state, reference.pose, stiffness, reference.twist)
-        tau = tau + self._damp_comp * state.dq
-        status.task_errors["position"] = float(np.linalg.norm(reference.pose[:3, 3] - state.p))
-        status.stage_times["impedance"] = time.perf_counter() - t2
+        bias = self._damp_comp * state.dq
+        tau = self.impedance.compute(state, reference.pose, stiffness, reference.twist) + bias
         lim = self.torque_limit.tau_lim
-        if np.any(np.abs(tau) > lim):
+        if (np.abs(tau) > lim).any():  # what cannot be applied is not asked of the QP either
             status.active_limits.extend(f"torque[{i}]" for i in np.flatnonzero(np.abs(tau) > lim))
             tau = np.clip(tau, -lim, lim)
+        status.task_errors["position"] = float(np.linalg.norm(reference.pose[:3, 3] - state.p))
+        t3 = perf()
+        times["tasks"] = t3 - t2
+        if not self.config.impedance.enforce_limits:
+            return self._finish(tau, status)
+        lb, ub, C, l, u, pb = self._limit_bounds(state, bias)
+        t4 = perf()
+        times["limits"] = t4 - t3
+        H = state.M + self._reg
+        g = state.h + bias - tau
+        if self.fail_next_solve:
+            self.fail_next_solve = False
+            return self._fallback(status, "qp failed (injected)", state.dq)
+        res = self.qp.solve(H, g, C, l, u, lb, ub)
+        times["qp"] = perf() - t4
+        status.solve_time, status.iterations = res.solve_time, res.iterations
+        if not res.success:
+            return self._fallback(status, f"qp failed ({res.status})", state.dq)
+        status.qdd = res.x
+        tau = state.M @ res.x + state.h + bias
+        self._record_active(status, res.x, lb, ub, tau, pb)
         return self._finish(tau, status)

@@ -6,7 +6,8 @@ Problem::
 
 ``backend="proxsuite"`` creates one ``proxsuite.proxqp.dense.QP`` (with box constraints) at the
 first solve, then calls ``update()`` + ``solve()`` warm-started from the previous result
-(``WARM_START_WITH_PREVIOUS_RESULT``). ``daqp``, ``quadprog`` and ``osqp`` go through
+(``WARM_START_WITH_PREVIOUS_RESULT``). If it fails it retries once cold, then once with
+``retry_backend`` (daqp) before reporting failure. ``daqp``, ``quadprog`` and ``osqp`` go through
 ``qpsolvers`` with the same problem written as ``G x <= h`` plus the box, for comparisons.
 """
 
@@ -40,7 +41,8 @@ class QPResult:
 class DenseQP:
     """A fixed-size QP (n variables, ``n_in`` general two-sided rows, box on all variables)."""
 
-    def __init__(self, n: int, n_in: int, backend: str = "proxsuite", eps: float = 1e-9, max_iter: int = 200) -> None:
+    def __init__(self, n: int, n_in: int, backend: str = "proxsuite", eps: float = 1e-9, max_iter: int = 200,
+                 retry_backend: str | None = "daqp") -> None:
         if backend not in BACKENDS:
             raise QPBackendError(f"unknown QP backend '{backend}'; expected one of {list(BACKENDS)}")
         if backend != "proxsuite":
@@ -51,16 +53,23 @@ class DenseQP:
                                      f"{qpsolvers.available_solvers})")
         self.n, self.n_in, self.backend = n, n_in, backend
         self.eps, self.max_iter = eps, max_iter
+        self.retry_backend = retry_backend
         self._qp = None
 
     def _proxsuite(self, H, g, C, l, u, lb, ub) -> QPResult:
         t0 = time.perf_counter()
         res = self._proxsuite_once(H, g, C, l, u, lb, ub, t0)
         if not res.success:
-            # a stale warm start or preconditioner can stall proxsuite: retry once from scratch
+            # a stale warm start or preconditioner can stall proxsuite: retry once from scratch,
+            # then with the active-set solver daqp (robust on badly scaled problems)
             self._qp = None
             res = self._proxsuite_once(H, g, C, l, u, lb, ub, t0)
             res.status += " (cold retry)"
+            if not res.success and self.retry_backend:
+                status = res.status
+                res = self._qpsolvers(H, g, C, l, u, lb, ub, backend=self.retry_backend)
+                res.status = f"{status}; {self.retry_backend}: {res.status}"
+                res.solve_time = time.perf_counter() - t0
         return res
 
     def _proxsuite_once(self, H, g, C, l, u, lb, ub, t0) -> QPResult:
@@ -82,24 +91,25 @@ class DenseQP:
         x = self._qp.results.x.copy() if ok else None
         return QPResult(x, ok, int(info.iter), dt, str(info.status).rsplit(".", 1)[-1])
 
-    def _qpsolvers(self, H, g, C, l, u, lb, ub) -> QPResult:
+    def _qpsolvers(self, H, g, C, l, u, lb, ub, backend: str | None = None) -> QPResult:
         import qpsolvers
 
+        backend = backend or self.backend
         t0 = time.perf_counter()
         G = np.vstack([C, -C]) if C is not None else None
         h = np.concatenate([u, -l]) if C is not None else None
         kwargs = {}
-        if self.backend == "osqp":
+        if backend == "osqp":
             import scipy.sparse as sp
 
             kwargs = dict(eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=20000, verbose=False)
             H = sp.csc_matrix(H)
             G = sp.csc_matrix(G) if G is not None else None
-        elif self.backend == "daqp":
+        elif backend == "daqp":
             kwargs = dict(primal_tol=1e-10)
         problem = qpsolvers.Problem(H, g, G, h, None, None, lb, ub)
         try:
-            sol = qpsolvers.solve_problem(problem, solver=self.backend, **kwargs)
+            sol = qpsolvers.solve_problem(problem, solver=backend, **kwargs)
             ok = bool(sol.found) and sol.x is not None
             x = np.asarray(sol.x, float) if ok else None
         except Exception as exc:  # solvers raise their own types on infeasible problems

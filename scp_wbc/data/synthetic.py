@@ -20,7 +20,7 @@ from scp_wbc.data.replay_buffer import ReplayBuffer, demos_schema
 def synthetic_episode(rng: np.random.Generator, *, duration: float = 6.0, low_dim_hz: int = 120,
                       image_hz: int = 10, camera_names: tuple[str, ...] = ("wrist", "front"),
                       image_size: tuple[int, int] = (96, 96), n_joints: int = 7,
-                      plane_z: float = 0.2, force_ref: float = 10.0) -> dict[str, Any]:
+                      plane_z: float = 0.2, force_ref: float = 10.0, amplitude: float = 1.0) -> dict[str, Any]:
     """One synthetic episode as keyword arguments for :meth:`ReplayBuffer.append_episode`.
 
     Args:
@@ -32,6 +32,7 @@ def synthetic_episode(rng: np.random.Generator, *, duration: float = 6.0, low_di
         n_joints: number of (fake) joint channels.
         plane_z: world height of the wiped plane, m.
         force_ref: mean normal force during contact, N.
+        amplitude: scale of the sweep (1.0: about 0.24 m x 0.30 m).
     """
     if low_dim_hz % image_hz:
         raise ValueError(f"low_dim_hz {low_dim_hz} must be a multiple of image_hz {image_hz}")
@@ -40,8 +41,8 @@ def synthetic_episode(rng: np.random.Generator, *, duration: float = 6.0, low_di
     centre = np.array([0.55, 0.0]) + rng.uniform(-0.05, 0.05, 2)
     phase = rng.uniform(0.0, 2 * np.pi)
     s = t / duration
-    x = centre[0] + 0.12 * np.sin(2 * np.pi * 0.5 * s * 2 + phase) * (0.5 + 0.5 * s)
-    y = centre[1] + 0.15 * np.sin(2 * np.pi * 1.5 * s + phase / 2)
+    x = centre[0] + amplitude * 0.12 * np.sin(2 * np.pi * 0.5 * s * 2 + phase) * (0.5 + 0.5 * s)
+    y = centre[1] + amplitude * 0.15 * np.sin(2 * np.pi * 1.5 * s + phase / 2)
     z = np.full(T, plane_z)
     pos = np.stack([x, y, z], axis=1)
     yaw = 0.3 * np.sin(2 * np.pi * s + phase)
@@ -99,7 +100,7 @@ def write_synthetic_dataset(path: str | Path, n_episodes: int = 4, seed: int = 0
                             camera_names: tuple[str, ...] = ("wrist", "front"),
                             image_size: tuple[int, int] = (96, 96), n_joints: int = 7,
                             duration: float = 6.0, low_dim_hz: int = 120, image_hz: int = 10,
-                            overwrite: bool = True) -> ReplayBuffer:
+                            amplitude: float = 1.0, overwrite: bool = True) -> ReplayBuffer:
     """Write ``n_episodes`` synthetic episodes to a new buffer at ``path`` and return it (mode "a")."""
     rng = np.random.default_rng(seed)
     attrs = {"task": "synthetic", "robot": "synthetic", "camera_names": list(camera_names),
@@ -107,6 +108,7 @@ def write_synthetic_dataset(path: str | Path, n_episodes: int = 4, seed: int = 0
     rb = ReplayBuffer.create(path, attrs, demos_schema(n_joints, camera_names, image_size), overwrite=overwrite)
     for e in range(n_episodes):
         ep = synthetic_episode(rng, duration=duration, low_dim_hz=low_dim_hz, image_hz=image_hz,
-                               camera_names=camera_names, image_size=image_size, n_joints=n_joints)
+                               camera_names=camera_names, image_size=image_size, n_joints=n_joints,
+                               amplitude=amplitude)
         rb.append_episode(**ep, meta={"seed": seed * 1000 + e, "success": True, "wipe_count": 1})
     return rb

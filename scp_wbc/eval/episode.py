@@ -28,6 +28,13 @@ def default_checkpoint(task: str, robot: str) -> Path:
     return checkpoints_dir() / f"{Path(task).stem}-{Path(robot).stem}.pt"
 
 
+def default_demos(task: str, robot: str) -> Path:
+    """``data/<task>-<robot>.zarr`` in the project (where the documented ``demos`` command writes)."""
+    from scp_wbc.paths import repo_root
+
+    return repo_root() / "data" / f"{Path(task).stem}-{Path(robot).stem}.zarr"
+
+
 def make_commands(task: str, robot: str) -> str:
     """The two commands that produce the default checkpoint for (task, robot)."""
     t, r = Path(task).stem, Path(robot).stem
@@ -84,6 +91,9 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
         if method == "scp":
             from scp_wbc.methods.demo_prior import prior_for_checkpoint
 
+            if demos is None:
+                cand = default_demos(str(task_name), str(robot_name))
+                demos = cand if cand.exists() else None
             setup.prior = prior_for_checkpoint(setup.checkpoint, demos)
     return setup
 

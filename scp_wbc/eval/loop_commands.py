@@ -105,7 +105,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", default="results", help="report directory (default results/)")
     r.set_defaults(func=_report)
 
+    pr = sub.add_parser(
+        "prior", help="fit SCP's surface model and force reference from demonstrations, beside a checkpoint",
+        description="Fits the surface encoding S(u, v) and the orientation prior on the in-contact tool poses of "
+                    "a demonstration dataset, takes the median normal force as SCP's force reference, and writes "
+                    "<checkpoint stem>.surface.npz and <checkpoint stem>.prior.json (what `run`/`eval` load).")
+    pr.add_argument("--demos", required=True, help="demonstration dataset (zarr)")
+    pr.add_argument("--checkpoint", required=True, help="policy checkpoint path the prior belongs to")
+    pr.add_argument("--max-points", type=int, default=6000, help="contact samples used (default 6000)")
+    pr.set_defaults(func=_prior)
+
     _extend_eval(sub)
+
+
+def _prior(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from scp_wbc.methods.demo_prior import contact_data, fit_demo_prior
+
+    prior = fit_demo_prior(args.demos, max_points=args.max_points)
+    s_path, j_path = prior.save(Path(args.checkpoint).with_suffix(""))
+    p, _, _ = contact_data(args.demos, max_points=2000, seed=1)
+    d = np.abs(prior.surface.project(p).distance)
+    print(f"surface model from {prior.n_points} contact samples: RMS residual {1e3 * float(np.sqrt(np.mean(d**2))):.2f} mm; "
+          f"force reference {prior.force_ref:.2f} N -> {s_path}, {j_path}")
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------- run

@@ -113,6 +113,13 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.metrics import TrialMetrics, aggregate
 
+    from scp_wbc.eval.episode import resolve_checkpoint
+    from scp_wbc.methods.registry import LEARNED, METHODS
+
+    if spec.method not in METHODS:
+        raise ValueError(f"unknown method {spec.method!r}; known: {', '.join(METHODS)}")
+    if spec.method in LEARNED:
+        resolve_checkpoint(spec.task, spec.robot, spec.checkpoint)  # fail before creating anything
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)

@@ -6,10 +6,12 @@ policy sees the latest ``T_o = 2`` observations at 10 Hz and its intents are exe
 
 No stall while the policy runs: the next inference is requested at the 10 Hz step where
 ``lead_steps`` of the current segment's ``T_a`` actions are left, and the new segment takes
-over at ``t_request + latency`` (simulated s, rounded up to whole ticks), where ``latency``
-is the measured wall time of inference + mapping + DMP fit (``latency: measured``) or a
-fixed figure; meanwhile the current segment keeps running (it covers all ``T_p`` intents, so
-a late segment never leaves the controller without a reference).
+over when the current one has run its ``T_a`` steps, or at ``t_request + latency`` if that is
+later (simulated s, rounded up to whole ticks), where ``latency`` is the measured wall time
+of inference + mapping + DMP fit (``latency: measured``) or a fixed figure. Meanwhile the
+current segment keeps running (it covers all ``T_p`` intents, so a late segment never leaves
+the controller without a reference); the intents whose time has passed at the take-over are
+skipped.
 
 Every stage's wall time is logged (policy, mapping, dmp fit, controller, plant, stains,
 render, viz) in the run record's ``timing``.
@@ -87,7 +89,7 @@ class LoopConfig:
     policy_hz: float = 10.0
     obs_horizon: int = 2
     action_horizon: int = 8
-    lead_steps: int = 2
+    lead_steps: int = 1
     latency: str | float = "measured"
     max_latency: float = 0.5
     time_budget: float | None = None
@@ -416,8 +418,9 @@ class ClosedLoop:
                 if k >= next_request_tick and pending is None:
                     seg, act_tick = self._infer(list(obs_hist), t, k, timer, seed)
                     pending = (act_tick, seg)
-                    step = loop.action_horizon - loop.lead_steps
-                    next_request_tick = k + step * policy_every
+                    # requests every T_a policy steps, each lead steps (or the latency) before
+                    # its hand-over: every segment runs T_a steps and nothing waits
+                    next_request_tick = k + loop.action_horizon * policy_every
             if pending is not None and k >= pending[0]:
                 info = pending[1].info
                 log.segments.append({"t_request": info.get("t_request"), "t_active": t,
@@ -462,11 +465,11 @@ class ClosedLoop:
             tau_meas = plant.measured_torque()
             self._force_est = estimated_normal_force(ctrl, cmd)
             # -- stains, strokes and safety ----------------------------------------------------
-            contact = plant.contact()
             T_tool = plant.tool_pose()
-            if contact.in_contact and first_contact_t is None:
-                first_contact_t = t
             if k % stain_every == 0:
+                contact = plant.contact()
+                if contact.in_contact and first_contact_t is None:
+                    first_contact_t = t
                 if contact.in_contact and k % 20 == 0 and self._force_est > 1.0:
                     self._contact_points.append(T_tool[:3, 3].copy())
                 stains.update(contact, T_tool, surface, task.tool, task.contact)
@@ -488,7 +491,10 @@ class ClosedLoop:
             # -- log -------------------------------------------------------------------------
             if k % record_every == 0 or stop is not None or k == n_ticks - 1:
                 d, ori, _ = alignment_errors(surface, T_tool, tool_type, nominal)
-                d_ref, _, _ = alignment_errors(surface, cmd.pose, tool_type, nominal)
+                if cmd.contact_normal is None:  # methods without a contact plan: reference near the surface
+                    asked = alignment_errors(surface, cmd.pose, tool_type, nominal)[0] <= loop.contact_cmd_distance
+                else:
+                    asked = bool(cmd.contact_active)
                 log.time.append(t)
                 log.q.append(plant.q.copy())
                 log.dq.append(plant.dq.copy())
@@ -500,7 +506,7 @@ class ClosedLoop:
                 log.force_est.append(self._force_est)
                 log.force_gt.append(float(contact.force_normal))
                 log.in_contact.append(bool(contact.in_contact))
-                log.contact_cmd.append(bool(cmd.contact_active) or d_ref <= loop.contact_cmd_distance)
+                log.contact_cmd.append(asked)
                 log.stroke.append(segmenter.stroke)
                 log.stains_remaining.append(stains.n_remaining)
                 log.surface_distance.append(d)
@@ -530,10 +536,11 @@ class ClosedLoop:
     def _infer(self, obs_hist: list[Any], t: float, k: int, timer: StageTimer, seed: int) -> tuple[Any, int]:
         """Policy inference + the method's planning; returns (segment, activation tick).
 
-        Latency accounting: the take-over time is ``t + latency`` with latency = measured
-        inference wall time + the previous planning wall time (``latency: measured``; planning
-        needs the take-over time before it runs), or the fixed ``loop.latency``; capped at
-        ``loop.max_latency`` and rounded up to whole ticks (at least one).
+        Latency accounting: the take-over time is ``t + max(lead, latency)`` with lead =
+        ``lead_steps`` policy steps and latency = measured inference wall time + the previous
+        planning wall time (``latency: measured``; planning needs the take-over time before it
+        runs), or the fixed ``loop.latency``; latency is capped at ``loop.max_latency`` and the
+        result rounded up to whole ticks.
         """
         loop = self.loop
         w0 = time.perf_counter()
@@ -547,7 +554,8 @@ class ClosedLoop:
         else:
             lat = float(loop.latency)
         lat = min(lat, loop.max_latency)
-        act_tick = k + max(1, int(math.ceil(lat / loop.dt - 1e-9)))
+        lead_ticks = loop.lead_steps * int(round(1.0 / (loop.policy_hz * loop.dt)))
+        act_tick = k + max(1, lead_ticks, int(math.ceil(lat / loop.dt - 1e-9)))
         robot_state = self.robot_state()
         p0 = time.perf_counter()
         seg = self.method.plan(intents, robot_state, act_tick * loop.dt)

@@ -155,6 +155,38 @@ def test_impedance_mode_holds_and_respects_torque_limits(robot):
     far[:3, 3] += [10.0, 0.0, 0.0]
     tau, st = ctrl.update(plant.q, plant.dq, None, Reference(pose=far, stiffness=stiff * 10))
     assert _within_limits(robot, tau) and st.active_limits
-    # softer stiffness gives a proportionally smaller static correction force
     ctrl.set_mode("qp")
     assert ctrl.config.mode == "qp"
+
+
+@pytest.mark.parametrize("enforce", [True, False])
+def test_impedance_matches_law_when_no_limit_binds(robot, enforce):
+    cfg = ControllerConfig(mode="impedance")
+    cfg.impedance.enforce_limits = enforce
+    ctrl = WholeBodyController(robot, cfg)
+    T = robot.frame_pose(robot.q_home)
+    T[:3, 3] += [0.01, 0.0, 0.0]
+    stiff = np.array([500.0, 500.0, 500.0, 30.0, 30.0, 30.0])
+    dq = np.full(robot.n, 0.05)
+    tau, st = ctrl.update(robot.q_home, dq, None, Reference(pose=T, stiffness=stiff))
+    s = ctrl.state
+    law = ctrl.impedance.compute(s, T, stiff) + robot.damping * dq
+    assert not st.fallback and np.allclose(tau, law, atol=1e-6)
+
+
+def test_impedance_with_limit_filter_keeps_joints_inside(robot):
+    """A stiff virtual target far away for 3 s: the limit QP keeps q and dq inside their limits."""
+    ctrl = WholeBodyController(robot, ControllerConfig(mode="impedance"))
+    plant = PinPlant(robot)
+    plant.reset(robot.q_home)
+    far = robot.frame_pose(robot.q_home)
+    far[:3, 3] = [-1.0, 1.5, 2.0]
+    stiff = np.array([3000.0, 3000.0, 3000.0, 200.0, 200.0, 200.0])
+    worst_q, worst_dq = -np.inf, 0.0
+    for _ in range(3000):
+        tau, st = ctrl.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=far, stiffness=stiff))
+        assert _within_limits(robot, tau) and not st.fallback
+        plant.step(tau)
+        worst_q = max(worst_q, float(np.max(np.maximum(plant.q - robot.q_max, robot.q_min - plant.q))))
+        worst_dq = max(worst_dq, float(np.max(np.abs(plant.dq) / robot.v_max)))
+    assert worst_q <= 0.0 and worst_dq <= 1.0

@@ -35,6 +35,7 @@ def _logged_problems(robot, ticks=1000):
     return log
 
 
+@pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")
 def test_backends_agree_on_logged_ticks(robot):
     log = _logged_problems(robot, 1000)
     assert len(log) == 1000

@@ -100,3 +100,16 @@ def test_displaced_surface_and_push_reach_the_plant():
     t_on = next(e["t"] for e in res.log.events if e["event"] == "push_start")
     t_off = next(e["t"] for e in res.log.events if e["event"] == "push_end")
     assert t_off - t_on == pytest.approx(0.2, abs=2e-3)
+
+
+def test_demo_runs_and_says_what_it_ran(tmp_path, capsys):
+    rc = main(["demo", "--time-budget", "0.5", "--out", str(tmp_path / "demo")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "demo: " in out and "windscreen" in out
+    from scp_wbc.eval.episode import default_checkpoint
+
+    if not default_checkpoint("windscreen", "iiwa14").is_file():
+        assert "scripted operator" in out
+    assert (tmp_path / "demo" / "replay.html").is_file()
+    assert "replay: " in out

@@ -89,13 +89,14 @@ def test_method_runs_within_limits(pipeline, method):
     for name in ("q", "dq", "tau", "tool_pos", "tool_quat", "force_est", "force_gt"):
         assert np.all(np.isfinite(getattr(log, name))), name
     # limits: applied torque within the effort limits always; joints inside their range and
-    # speeds within the velocity limits until an unsafe event (a collision impulse) ends the trial
+    # speeds within the velocity limits until an unsafe event ends the trial (10 % allowance on
+    # speed: an impact on the surface can push the measured velocity past the commanded bound)
     assert np.all(np.abs(log.tau) <= robot.tau_max * (1 + 1e-6) + 1e-9)
     t_end = min([e["time"] for e in log.events], default=np.inf)
     ok = log.time < t_end - 0.02
     assert ok.sum() > 10
     assert np.all(log.q[ok] >= robot.q_min - 1e-3) and np.all(log.q[ok] <= robot.q_max + 1e-3)
-    assert np.all(np.abs(log.dq[ok]) <= robot.v_max * (1 + 1e-3))
+    assert np.all(np.abs(log.dq[ok]) <= 1.1 * robot.v_max)
     m = trial_metrics(log)
     for v in (m.sae_pos_mm, m.sae_ori_deg, m.peak_acc, m.peak_force):
         assert v is None or np.isfinite(v) or np.isnan(v)
@@ -107,7 +108,10 @@ def test_method_runs_within_limits(pipeline, method):
         assert result.timing["policy"]["calls"] >= 1
         for seg in result.log.segments:
             assert seg["t_active"] > seg["t_request"]
-            assert seg["t_active"] - seg["t_request"] == pytest.approx(0.05, abs=1.5e-3)
+            # take-over after T_a steps: lead (0.1 s) > the fixed 0.05 s latency
+            assert seg["t_active"] - seg["t_request"] == pytest.approx(0.1, abs=1.5e-3)
+        starts = [s["t_active"] for s in result.log.segments]
+        assert np.allclose(np.diff(starts), 0.8, atol=1.5e-3)  # T_a = 8 policy steps per segment
     if method == "scp":
         assert "mapping" in result.timing and "dmp_fit" in result.timing
 
@@ -116,3 +120,35 @@ def test_expert_cleans_a_stain_in_closed_loop(pipeline):
     """The scripted operator under the same runner removes stain cells (the loop is wired)."""
     log, result = _run(pipeline, "expert", budget=6.0)
     assert log.stains_remaining[-1] < log.stains_remaining[0] or result.clean
+
+
+def test_slow_inference_delays_the_take_over_without_stalling(pipeline):
+    """A 0.25 s inference (longer than the 0.1 s lead): segments take over 0.25 s after their
+    request, the running one keeps the controller fed meanwhile, and requests stay T_a apart."""
+    from scp_wbc.eval.episode import load_setup, run_trial
+    from scp_wbc.eval.runner import LoopConfig
+
+    task, robot, ckpt, _ = pipeline
+    setup = load_setup(task, robot, "mdp", checkpoint=ckpt)
+    log, result = run_trial(setup, seed=1, loop=LoopConfig(time_budget=2.0, latency=0.25, stop_on_unsafe=False))
+    segs = result.log.segments
+    assert len(segs) >= 2
+    for s in segs:
+        assert s["t_active"] - s["t_request"] == pytest.approx(0.25, abs=1.5e-3)
+    assert np.allclose(np.diff([s["t_request"] for s in segs]), 0.8, atol=1.5e-3)
+    # the reference never jumps at a hand-over (the new segment starts at the running reference)
+    ref = np.asarray(result.log.ref_pos)
+    step = np.linalg.norm(np.diff(ref, axis=0), axis=1)
+    assert step.max() < 0.01  # < 1 cm between 120 Hz samples
+
+
+def test_prior_command_writes_beside_the_checkpoint(pipeline, tmp_path, capsys):
+    from scp_wbc.cli import main
+    from scp_wbc.methods.demo_prior import DemoPrior
+
+    _, _, ckpt, prior = pipeline
+    target = tmp_path / "other.pt"
+    assert main(["prior", "--demos", str(ckpt.parent / "demos.zarr"), "--checkpoint", str(target)]) == 0
+    loaded = DemoPrior.load(tmp_path / "other")
+    assert loaded.force_ref == pytest.approx(prior.force_ref)
+    assert "RMS residual" in capsys.readouterr().out

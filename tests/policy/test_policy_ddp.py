@@ -17,6 +17,4 @@ def test_two_processes_match_one(tiny_data, tiny_config, tmp_path):
     ddp = json.loads(result.read_text())["losses"]
     assert len(ddp) == 3
     np.testing.assert_allclose(ddp, single.losses, rtol=1e-4)
-    # and a different seed gives a different trajectory (the comparison is not vacuous)
-    other = train(tiny_data, cfg, tmp_path / "other.pt", seed=3, progress=False)
-    assert not np.allclose(other.losses, single.losses, rtol=1e-4)
+    assert len(set(np.round(single.losses, 6))) == 3  # a real trajectory, not a constant

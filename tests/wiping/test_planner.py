@@ -99,3 +99,38 @@ def test_stroke_yaw_points_tool_y_along_direction():
             psi = stroke_yaw(d, flip)
             ey = np.array([-np.sin(psi), -np.cos(psi)])
             assert ey @ d == pytest.approx(-1.0 if flip else 1.0)
+
+
+def test_operator_rewipes_a_stubborn_lane_and_stops_when_clean():
+    """Ideal tracking (tool = reference): a 2-pass stain is wiped back at once, then the operator lifts."""
+    from scp_wbc.sim.stains import StainShape, StrokeSegmenter
+
+    task = load_task("whiteboard")
+    surf = task.make_surface()
+    field = StainField([StainShape("blob", [(0.05, 0.05)], radii=(0.02, 0.02), passes=2)], surf.size, 0.005)
+    op = ScriptedOperator(task, surf, field, np.random.default_rng(0))
+    T = np.eye(4)
+    F = np.asarray(surf.frame(0.0, 0.0)).reshape(3, 3)
+    T[:3, :3] = F @ np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = np.asarray(surf.point(0.0, 0.0)).reshape(3) + 0.05 * F[:, 2]
+    op.reset(T, 0.0)
+    seg = StrokeSegmenter()
+    c = IdealContact()
+    t, dt = 0.0, op.dt
+    clean_at = None
+    while not op.done and t < 30.0:
+        ref, cf = op.step(t, T)
+        T = ref.pose
+        if int(round(t / dt)) % 4 == 0:
+            c.in_contact = bool(cf.active)
+            sid, new = seg.update(c.in_contact, T[:3, 3], t)
+            if new:
+                field.begin_stroke(sid)
+            field.update(c, T, surf, task.tool, task.contact)
+            if field.clean and clean_at is None:
+                clean_at = t
+        t += dt
+    assert field.clean and op.done
+    assert op.n_plans == 1 and sum(op._rewipes.values()) >= 1
+    assert t - clean_at < 2.0  # releases and lifts right after the surface is clean
+    assert np.all(field.wipe_count[field.initial] >= 2)

@@ -10,25 +10,23 @@ from scp_wbc.control.state import RobotState
 from scp_wbc.control.tasks.task import Task
 
 
-_EYE3 = np.eye(3)
-
-
 class NormalAlignmentTask(Task):
     """Align the tool axis ``a`` (tool +z, world) with ``b = -n``.
 
-    Error ``e = T^T (a x b)`` (2,), with T = [t1 t2] the surface tangents: zero when a = b, and
-    blind to rotations about n. With ``w`` the tool angular velocity (world),
-    ``de/dt = T^T (a b^T - (a.b) I) w``, so ``J_e = T^T (a b^T - (a.b) I) J_w``; the drift of the
-    objective ``J_e qdd + T^T ((dJ dq)_w x a + w x (w x a)) x b`` is exact.
+    Error ``e = T^T (a x b)`` (2,), with T = [t1 t2] the surface tangents (n = t1 x t2): zero when
+    a = b and blind to rotations about n. By the triple product ``t . (a x b) = a . (b x t)`` this is
+    ``e = P a`` with the constant rows ``P = [-t2; t1]``. With the tool angular velocity ``w``
+    (world), ``de/dt = P (w x a) = -P [a]x w``, so ``J_e = -P [a]x J_w``, and the acceleration is
+    exactly ``J_e qdd + P (-[a]x (dJ dq)_w + w x (w x a))``.
+    QP objective: ``|| sqrt(w) (e_ddot - (-Kp e - Kd e_dot)) ||^2``.
     """
 
     name = "normal_alignment"
 
     def __init__(self, weight: float = 1.0, kp: float = 400.0, kd: float | None = None) -> None:
         self.set_gains(weight, kp, kd)
-        self.normal = np.array([0.0, 0.0, 1.0])
-        self.tangents = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-        self._Tt = np.ascontiguousarray(self.tangents.T)
+        self.set_surface_rotation(np.eye(3))
+        self.last_error = np.zeros(2)
 
     def set_gains(self, weight: float, kp: float, kd: float | None = None) -> None:
         self.weight = weight
@@ -39,39 +37,32 @@ class NormalAlignmentTask(Task):
         """Surface frame (3, 3) with columns (t1, t2, n), world."""
         self.normal = R[:, 2]
         self.tangents = R[:, :2]
-        self._Tt = np.ascontiguousarray(R[:, :2].T)
-
-    def _operator(self, state: RobotState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        a = state.R[:, 2]
-        b = -self.normal
-        L = np.outer(a, b)
-        L -= float(a @ b) * _EYE3
-        return a, b, self.tangents.T @ L
+        P = np.empty((2, 3))
+        P[0] = R[:, 1]
+        P[0] *= -1.0
+        P[1] = R[:, 0]
+        self._P = P
 
     def compute_error(self, state: RobotState) -> np.ndarray:
-        return self.tangents.T @ (pin.skew(state.R[:, 2]) @ -self.normal)
+        return self._P @ state.R[:, 2]
 
     def compute_jacobian(self, state: RobotState) -> np.ndarray:
-        return self._operator(state)[2] @ state.J[3:]
+        return -(self._P @ pin.skew(state.R[:, 2])) @ state.J[3:]
 
     def compute_qp_objective(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        P = self._P
         a = state.R[:, 2]
-        b = -self.normal
-        Tt = self._Tt
-        TL = np.outer(Tt @ a, b)
-        TL -= float(a @ b) * Tt  # T^T (a b^T - (a.b) I)
-        Je = TL @ state.J[3:]
+        PA = P @ pin.skew(a)
         w = state.twist[3:]
-        skew_a = pin.skew(a)
-        e = Tt @ (skew_a @ b)
+        Je = PA @ state.J[3:]  # = -J_e
+        e = P @ a
         self.last_error = e
-        de = TL @ w
+        de = PA @ w  # = -e_dot
         skew_w = pin.skew(w)
-        adot = skew_w @ a
-        u = skew_w @ adot - skew_a @ state.dJdq[3:]  # (dJ dq)_w x a + w x (w x a)
-        drift = Tt @ (pin.skew(u) @ b)
+        drift = P @ (skew_w @ (skew_w @ a)) - PA @ state.dJdq[3:]
         s = np.sqrt(self.weight)
-        return s * Je, s * (-self.kp * e - self.kd * de - drift)
+        # rows for J_e qdd ~ -Kp e - Kd e_dot - drift, written with -J_e
+        return -s * Je, s * (self.kd * de - self.kp * e - drift)
 
     def angle_error(self, state: RobotState) -> float:
         """Angle (rad) between the tool axis and -n."""
