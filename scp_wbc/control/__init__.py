@@ -1,4 +1,19 @@
-"""Whole-body control: task-space QP (Pinocchio + ProxSuite), limits, force estimation, impedance."""
+"""Whole-body control: task-space QP (Pinocchio + ProxSuite), limits, force estimation, impedance.
+
+One tick, at 1 kHz::
+
+    ctrl = WholeBodyController(robot, task.controller, dt=1e-3)    # ControllerConfig from the task file
+    ctrl.reset(q0)
+    tau, status = ctrl.update(q, dq, tau_measured,
+                              Reference(pose=T_ref, twist=v_ref, accel=a_ref, force_normal=10.0),
+                              ContactFrame(point=p_c, normal=n, active=True))
+
+The QP is over the joint accelerations ``qdd``: tasks (``tasks/``) add least-squares rows, limits
+(``limits/``) add bounds, and ``tau = M qdd + h - J^T n f_cmd (+ D dq)``. The normal force is not a
+QP objective: :class:`~scp_wbc.control.tasks.ContactForceTask` turns the reference and the
+momentum-observer estimate into a force command ``f_cmd`` (feed-forward + PI, leaky integral) and the
+frame task keeps only damping along the normal while it is active.
+"""
 
 from scp_wbc.control.config import ControllerConfig
 from scp_wbc.control.controller import ControlStatus, WholeBodyController

@@ -110,6 +110,9 @@ class WholeBodyController:
         self.qp.eps, self.qp.max_iter = c.qp_eps, c.qp_max_iter
         self._damp_comp = r.damping.copy() if c.compensate_joint_damping else np.zeros(self.n)
         self._reg = c.regularisation * np.eye(self.n)
+        self._tau_active = self.torque_limit.tau_lim * (1.0 - 1e-6)
+        # cheap pre-check: box bounds are O(v_max / dt); the exact test runs only when one is near
+        self._box_tol = 1e-5 * float(2.0 * np.max(r.v_max) / self.dt + np.max(r.a_max))
         self._big = 1e6 * np.ones(self.n)
 
     @property
@@ -234,18 +237,22 @@ class WholeBodyController:
             rows_b.append(b)
             cos = -float(state.R[:, 2] @ R_s[:, 2])
             status.task_errors["alignment"] = math.acos(min(1.0, max(-1.0, cos)))
+        if rows_A:
+            A = np.concatenate(rows_A)
+            H = A.T @ A
+            H += self._reg
+            g = -(A.T @ np.concatenate(rows_b))
+        else:
+            H, g = self._reg.copy(), np.zeros(self.n)
+        # posture and damping enter through their normal equations (no n x n rows to stack)
         if c.posture.active:
-            A, b = self.posture_task.compute_qp_objective(state)
-            rows_A.append(A)
-            rows_b.append(b)
+            AtA, Atb = self.posture_task.compute_normal_equations(state)
+            H += AtA
+            g -= Atb
         if c.damping.active:
-            A, b = self.damping_task.compute_qp_objective(state)
-            rows_A.append(A)
-            rows_b.append(b)
-        A = np.concatenate(rows_A) if rows_A else np.zeros((0, self.n))
-        b = np.concatenate(rows_b) if rows_b else np.zeros(0)
-        H = A.T @ A + self._reg
-        g = -(A.T @ b)
+            AtA, Atb = self.damping_task.compute_normal_equations(state)
+            H += AtA
+            g -= Atb
         t3 = perf()
         times["tasks"] = t3 - t2
         lb, ub, C, l, u, pb = self._limit_bounds(state, bias)
@@ -294,22 +301,19 @@ class WholeBodyController:
 
     def _record_active(self, status: ControlStatus, qdd: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                        tau: np.ndarray, pb) -> None:
-        tol = 1e-6
-        c = self.config.limits
+        """Name the limits that bind at the solution (relative tolerance 1e-6)."""
         names = status.active_limits
-        slack = np.minimum(ub - qdd, qdd - lb)
-        if slack.min() <= tol * max(1.0, float(np.abs(ub).max()), float(np.abs(lb).max())):
-            box = (qdd >= ub - tol * np.maximum(1.0, np.abs(ub))) | (qdd <= lb + tol * np.maximum(1.0, np.abs(lb)))
+        d = np.minimum(ub - qdd, qdd - lb)
+        if d.min() <= self._box_tol:
+            box = (qdd >= ub - 1e-6 * np.maximum(1.0, np.abs(ub))) | (qdd <= lb + 1e-6 * np.maximum(1.0, np.abs(lb)))
             for i in np.flatnonzero(box):
-                hit_pos = pb is not None and (abs(qdd[i] - pb.upper[i]) <= tol * max(1.0, abs(pb.upper[i]))
-                                              or abs(qdd[i] - pb.lower[i]) <= tol * max(1.0, abs(pb.lower[i])))
+                hit_pos = pb is not None and (abs(qdd[i] - pb.upper[i]) <= 1e-6 * max(1.0, abs(pb.upper[i]))
+                                              or abs(qdd[i] - pb.lower[i]) <= 1e-6 * max(1.0, abs(pb.lower[i])))
                 names.append(f"{'position' if hit_pos else 'velocity'}[{i}]")
-        if c.torque:
-            lim = self.torque_limit.tau_lim
-            over = np.abs(tau) - lim * (1.0 - 1e-6)
+        if self.config.limits.torque:
+            over = np.abs(tau) - self._tau_active
             if over.max() >= 0.0:
-                for i in np.flatnonzero(over >= 0.0):
-                    names.append(f"torque[{i}]")
+                names.extend(f"torque[{i}]" for i in np.flatnonzero(over >= 0.0))
 
     def _impedance_tick(self, state: RobotState, reference: Reference, status: ControlStatus,
                         t2: float) -> tuple[np.ndarray, ControlStatus]:

@@ -102,6 +102,11 @@ def method_kwargs(setup: TrialSetup) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if setup.method_name == "scp":
         kw["prior"] = setup.prior
+    if setup.method_name == "acp" and setup.policy is not None:
+        acp = getattr(getattr(setup.policy, "cfg", None), "acp", None)
+        if acp is not None:
+            kw["stiffness_range"] = (float(acp.k_min), float(acp.k_max))
+            kw["default_stiffness"] = float(acp.k_max)
     return kw
 
 

@@ -124,14 +124,15 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     spec_path = out / "spec.json"
-    spec_json = asdict(spec)
+    spec_json = json.loads(json.dumps(asdict(spec), default=float))  # as it reads back from disk
     if spec_path.is_file():
         old = json.loads(spec_path.read_text())
-        same = {k: old.get(k) for k in ("task", "robot", "method", "seed", "checkpoint")} == \
-            {k: spec_json.get(k) for k in ("task", "robot", "method", "seed", "checkpoint")}
+        keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "disturbances")
+        same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
         if not same:
-            raise ValueError(f"{out} holds an evaluation of {old.get('method')} on {old.get('task')}/"
-                             f"{old.get('robot')} (seed {old.get('seed')}); use another --out")
+            raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
+                             f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
+                             f"disturbances {old.get('disturbances')}); use another --out")
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"
     done = _done_trials(lines_path, spec)

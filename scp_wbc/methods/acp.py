@@ -4,7 +4,8 @@ The policy's extra channels give, per intent, the normal stiffness ``k`` (N/m) a
 virtual-target offset ``(f / k)`` along the tool approach axis (world vector, m). Execution
 interpolates the intents like :mod:`scp_wbc.methods.dp` and runs the controller's Cartesian
 impedance law, pulling the tool towards ``p + offset`` with stiffness ``k`` along the tool z
-axis and ``tangential_stiffness`` across it (rotational stiffness ``rotational_stiffness``).
+axis and ``tangential_stiffness`` across it (rotational stiffness ``rotational_stiffness``). Predicted stiffness is held to
+``stiffness_range`` (the label range of training) and the offset to ``max_offset`` m.
 No surface model and no explicit force loop: contact force comes from the spring only.
 """
 
@@ -24,8 +25,11 @@ class ACPMethod(Method):
     name = "acp"
 
     def __init__(self, dt: float = 1e-3, *, tangential_stiffness: float = 1500.0,
-                 rotational_stiffness: float = 60.0, default_stiffness: float = 1000.0) -> None:
+                 rotational_stiffness: float = 60.0, default_stiffness: float = 1000.0,
+                 stiffness_range: tuple[float, float] = (1.0, 1e4), max_offset: float = 0.05) -> None:
         super().__init__(dt)
+        self.k_range = (float(stiffness_range[0]), float(stiffness_range[1]))
+        self.max_offset = float(max_offset)
         self.k_t = float(tangential_stiffness)
         self.k_rot = float(rotational_stiffness)
         self.k_default = float(default_stiffness)
@@ -44,8 +48,11 @@ class ACPMethod(Method):
         if intents.stiffness is None or intents.target_offset is None:
             raise MethodError("acp: the policy predicts no stiffness / virtual-target channels; "
                               "train it with extra_channels including 'stiffness' and 'vt_offset'")
-        k_all = np.clip(np.asarray(intents.stiffness, float).reshape(-1), 1.0, None)
+        # the network's outputs are held to the range of the labels it learned (Hou et al.'s k_min..k_max)
+        k_all = np.clip(np.asarray(intents.stiffness, float).reshape(-1), *self.k_range)
         off_all = np.asarray(intents.target_offset, float).reshape(-1, 3)
+        norm = np.linalg.norm(off_all, axis=1, keepdims=True)
+        off_all = off_all * np.minimum(1.0, self.max_offset / np.maximum(norm, 1e-12))
         p0, q0, _, _ = self.reference_state(t)
         cur = self.active_segment(t)
         if cur.stiffness is not None and cur.virtual_targets is not None:

@@ -229,15 +229,13 @@ class SCPMethod(Method):
         start = self.reference_state(t)
         seg = dmp_segment(intents.times[keep], m["positions"], m["quats"], t, start, self.dt, self.config.primitive)
         t2 = time.perf_counter()
-        # contact frame and force along the reference (sampled every 10 ms, held between)
+        # contact frame and force along the reference: the mapped points' normals and contact
+        # weights interpolated in time between the intents (the reference follows them)
         ts = seg.t0 + self.dt * np.arange(len(seg))
-        w = np.interp(ts, intents.times[keep], m["contact"], left=m["contact"][0], right=m["contact"][-1])
-        sub = np.arange(0, len(seg), 10)
-        pr = self.surface.project(seg.positions[sub])
-        Pn, Nn = self.correction.apply(self.surface, np.asarray(pr.point, float), np.asarray(pr.normal, float),
-                                       seg.positions[sub])
-        idx = np.minimum(np.arange(len(seg)) // 10, len(sub) - 1)
-        seg.normals = Nn[idx]
+        tk = intents.times[keep]
+        w = np.interp(ts, tk, m["contact"])
+        N = np.stack([np.interp(ts, tk, m["normals"][:, i]) for i in range(3)], axis=1)
+        seg.normals = N / np.linalg.norm(N, axis=1, keepdims=True)
         seg.contact = w > 0.5
         seg.force = np.where(seg.contact, self.force_ref, np.nan)
         seg.intents = intents

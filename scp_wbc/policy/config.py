@@ -185,8 +185,9 @@ class PolicyConfig:
 
 
 def cpu_config() -> PolicyConfig:
-    """Small preset for CPU training (2 cameras, 84x84 crops from 96x96, ResNet-18 width 16)."""
-    return PolicyConfig(name="cpu")
+    """Small preset for CPU training (2 cameras, 84x84 crops from 96x96, ResNet-18 width 16,
+    two-level U-Net 64-128); a higher learning rate (1e-3) suits its short schedule."""
+    return PolicyConfig(name="cpu", train=TrainConfig(lr=1e-3))
 
 
 def paper_config() -> PolicyConfig:
@@ -196,7 +197,7 @@ def paper_config() -> PolicyConfig:
         encoder=EncoderConfig(cameras=["wrist", "front", "side"], image_size=(240, 240), crop=(230, 230), width=64, feature_dim=64,
                               proprio_hidden=256, proprio_dim=64),
         denoiser=DenoiserConfig(step_embed_dim=128, down_dims=[256, 512, 1024], n_emb=256, n_head=4, n_layer=8),
-        train=TrainConfig(steps=100_000, warmup_steps=500, val_every=2000, ckpt_every=5000, val_batches=4),
+        train=TrainConfig(steps=100_000, lr=1e-4, warmup_steps=500, val_every=2000, ckpt_every=5000, val_batches=4),
     )
 
 

@@ -104,8 +104,9 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     if len(ds) < tc.batch_size:
         raise ConfigError(f"{data}: {len(ds)} training samples, fewer than batch_size {tc.batch_size}")
 
-    torch.manual_seed(seed)
-    policy = DiffusionPolicy(cfg, ds.shape_meta)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        policy = DiffusionPolicy(cfg, ds.shape_meta)
     policy.normalizer.fit(ds.normalizer_data())
     policy.to(dev)
     opt = torch.optim.AdamW(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
@@ -138,7 +139,10 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
         start = ck.step
         history = ck.extra.get("history", history)
     ema.model.to(dev)
-    model = DistributedDataParallel(policy) if world > 1 else policy
+    if world > 1:
+        model = DistributedDataParallel(policy, device_ids=[dev.index] if dev.type == "cuda" else None)
+    else:
+        model = policy
 
     sampler = DistributedSampler(ds, num_replicas=world, rank=rank, shuffle=True, seed=seed, drop_last=False)
     n_batches = len(sampler) // local_bs

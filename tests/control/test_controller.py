@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pin_plant import PinPlant
+from control_pin_plant import PinPlant
 from scp_wbc.config import ConfigError, from_dict
 from scp_wbc.control import ContactFrame, ControllerConfig, Reference, WholeBodyController
 from scp_wbc.control.qp import QPResult

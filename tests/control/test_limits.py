@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from scenarios import make_plant
+from control_scenarios import make_plant
 from scp_wbc.control import ControllerConfig, Reference, RobotState, WholeBodyController
 from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVelocityLimit
 

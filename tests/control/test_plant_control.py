@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from scenarios import make_plant, press_and_slide, start_at, surface_pose, window_mean
+from control_scenarios import make_plant, press_and_slide, start_at, surface_pose, window_mean
 from scp_wbc.control import ControllerConfig, ContactFrame, Reference, WholeBodyController
 from scp_wbc.sim.plant import PlantMismatch
 

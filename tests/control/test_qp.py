@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pin_plant import PinPlant
+from control_pin_plant import PinPlant
 from scp_wbc.control import ControllerConfig, Reference, WholeBodyController
 from scp_wbc.control.qp import DenseQP, QPBackendError
 

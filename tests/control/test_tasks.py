@@ -154,3 +154,17 @@ def test_force_task_pi_and_leak():
     assert f == pytest.approx(10.0 + 0.5 * 2.0 + 4.0 * 1.25)
     task.update(force_estimate=1e6, dt=1e-3)
     assert task.command == 0.0
+
+
+def test_normal_equations_match_rows(robot):
+    state = RobotState(robot)
+    q, dq = _configuration(robot, 11)
+    state.update(q, dq)
+    for task in _make_tasks(robot, state, 11):
+        A, b = task.compute_qp_objective(state)
+        AtA, Atb = task.compute_normal_equations(state)
+        assert np.allclose(AtA, A.T @ A, atol=1e-10) and np.allclose(Atb, A.T @ b, atol=1e-10), task.name
+    nonproj = PostureTask(robot.q_home, nullspace=False)
+    A, b = nonproj.compute_qp_objective(state)
+    AtA, Atb = nonproj.compute_normal_equations(state)
+    assert np.allclose(AtA, A.T @ A) and np.allclose(Atb, A.T @ b)

@@ -6,7 +6,6 @@ from scp_wbc.policy.checkpoint import CheckpointError, load_checkpoint, load_pol
 from scp_wbc.policy.dataset import SequenceDataset
 from scp_wbc.policy.diffusion import DiffusionPolicy
 from scp_wbc.policy.ema import EMA
-from scp_wbc.policy.intents import Observation
 
 
 def _obs(ds):

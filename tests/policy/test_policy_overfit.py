@@ -1,6 +1,7 @@
 """A tiny policy memorises two synthetic episodes: open-loop position error below 2 mm."""
 
 import numpy as np
+import pytest
 
 from scp_wbc.data.synthetic import write_synthetic_dataset
 from scp_wbc.policy.checkpoint import load_checkpoint
@@ -9,6 +10,7 @@ from scp_wbc.policy.dataset import SequenceDataset
 from scp_wbc.policy.train import open_loop_errors, train
 
 
+@pytest.mark.slow
 def test_tiny_policy_overfits_two_episodes(tmp_path):
     data = tmp_path / "two.zarr"
     write_synthetic_dataset(data, 2, seed=3, image_size=(16, 16), duration=1.6, amplitude=0.4)

@@ -24,6 +24,9 @@ class DampingTask(Task):
     def compute_jacobian(self, state: RobotState) -> np.ndarray:
         return np.eye(state.n)
 
+    def compute_normal_equations(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        return self.weight * state.eye, -(self.weight * self.kd) * state.dq
+
     def compute_qp_objective(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         s = np.sqrt(self.weight)
         return s * state.eye, -s * self.kd * state.dq

@@ -35,13 +35,25 @@ class PostureTask(Task):
     def compute_jacobian(self, state: RobotState) -> np.ndarray:
         return np.eye(state.n)
 
+    def _projector(self, state: RobotState) -> np.ndarray:
+        J = state.J
+        JJt = J @ J.T
+        JJt.flat[:: JJt.shape[0] + 1] += self.mu
+        return state.eye - J.T @ dposv(JJt, J)[1]
+
+    def compute_normal_equations(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        """``(w N N, w N N target)`` (N is symmetric)."""
+        target = -self.kp * (state.q - self.q_ref) - self.kd * state.dq
+        if not self.nullspace:
+            return self.weight * state.eye, self.weight * target
+        N = self._projector(state)
+        wNN = self.weight * (N @ N)
+        return wNN, wNN @ target
+
     def compute_qp_objective(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         s = np.sqrt(self.weight)
         target = -self.kp * (state.q - self.q_ref) - self.kd * state.dq
         if not self.nullspace:
             return s * state.eye, s * target
-        J = state.J
-        JJt = J @ J.T
-        JJt.flat[:: JJt.shape[0] + 1] += self.mu
-        N = state.eye - J.T @ dposv(JJt, J)[1]
+        N = self._projector(state)
         return s * N, s * (N @ target)

@@ -31,6 +31,11 @@ class Task(abc.ABC):
     def compute_qp_objective(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         """Weighted rows ``(A (k, n), b (k,))`` of the cost ``||A qdd - b||^2``."""
 
+    def compute_normal_equations(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        """``(A^T A, A^T b)`` of :meth:`compute_qp_objective` (what the controller accumulates)."""
+        A, b = self.compute_qp_objective(state)
+        return A.T @ A, A.T @ b
+
     def compute_qp_hessian(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         """The same objective as ``(H, c)``: cost ``0.5 qdd^T H qdd + c^T qdd`` (+ const)."""
         A, b = self.compute_qp_objective(state)
