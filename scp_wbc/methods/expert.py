@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from scp_wbc import quaternion as qt
 from scp_wbc.methods.base import Command, Intents, Method, MethodError, RobotState, Segment
 
 

@@ -3,10 +3,13 @@
 The segment's shape is learned from the waypoints (AL-DMP + Geo-DMP on one arc-length phase,
 :class:`scp_wbc.dmp.PoseDMP`); it starts from the running reference's state at the take-over
 time (position, orientation, velocity, angular velocity), so consecutive segments join with
-continuous pose and velocity. Timing law: the path is traversed at the waypoints' mean speed
-``L / (t_last - t0)`` (capped at ``max_speed``), reached from the current path speed by a
-quintic blend over ``blend_time`` s. A path too short for an arc-length phase (the policy
-asks to stay) gives a hold-and-rotate segment by slerp instead.
+continuous pose and velocity. Timing law (``timing: intents``, default): the arc length
+reached at each waypoint's time follows the waypoints' own progress (monotone cubic
+interpolation of their cumulative chord length against time, so touch-downs, pauses and speed
+changes keep their timing), blended from the current path speed over ``blend_time`` s and
+capped at ``max_speed``; ``timing: constant`` traverses the path at the mean speed instead. A
+path too short for an arc-length phase (the policy asks to stay) gives a hold-and-rotate
+segment by slerp instead.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from scp_wbc.methods.base import Segment, interpolate_waypoints
 class PrimitiveConfig:
     """Execution settings of the DMP segment (gains in ``dmp``, see :class:`scp_wbc.dmp.DMPConfig`)."""
 
+    timing: str = "intents"  # "intents" | "constant"
     max_speed: float = 0.4  # m/s
     blend_time: float = 0.15  # s
     min_length: float = 2e-3  # m: shorter paths are held (slerp only)
@@ -53,23 +57,54 @@ def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0:
     except DMPError:
         return _hold(times, positions, quats, t0, p0, q0, dt)
     L = dmp.length
-    speed = min(L / duration, cfg.max_speed)
-    s_dot0 = float(np.linalg.norm(v0))
-    # start speed along the path: the current speed, capped so the blend does not overshoot
-    s_dot0 = min(s_dot0, max(cfg.max_speed, speed))
-    profile = PathSpeedProfile.constant(speed, duration, rate=1.0 / dt, start_speed=s_dot0,
-                                        blend_time=min(cfg.blend_time, duration / 2))
+    s_dot0 = min(float(np.linalg.norm(v0)), cfg.max_speed)
+    blend = min(cfg.blend_time, duration / 2)
+    if cfg.timing == "constant":
+        speed = min(L / duration, cfg.max_speed)
+        profile = PathSpeedProfile.constant(speed, duration, rate=1.0 / dt, start_speed=s_dot0, blend_time=blend)
+        s, ds, dds = profile.s, profile.ds, profile.dds
+        tt = profile.t
+    else:
+        tt, s, ds, dds = intent_timing(times, positions, t0, dt, L, s_dot0, blend, cfg.max_speed)
     # never run past the end of the learned path (sigma <= 1)
-    s = np.minimum(profile.s, L)
-    ds = np.where(profile.s >= L, 0.0, profile.ds)
-    dds = np.where(profile.s >= L, 0.0, profile.dds)
-    profile = PathSpeedProfile(profile.t, s, ds, dds)
+    end = s >= L
+    profile = PathSpeedProfile(tt, np.minimum(s, L), np.where(end, 0.0, ds), np.where(end, 0.0, dds))
     traj = dmp.plan(profile, PoseState(p0, q0, v0, w0))
     seg = Segment(t0=float(t0), dt=dt, positions=traj.position, quats=traj.quat, velocities=traj.velocity,
                   omegas=traj.angular_velocity, accels=traj.acceleration, alphas=traj.angular_acceleration)
     seg.info["dmp_length"] = L
-    seg.info["speed"] = speed
+    seg.info["mean_speed"] = float(profile.s[-1] / max(profile.t[-1], dt))
     return seg
+
+
+def intent_timing(times: np.ndarray, positions: np.ndarray, t0: float, dt: float, length: float,
+                  start_speed: float, blend: float, max_speed: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Timing law s(t) (m along the learned path) following the waypoints' progress.
+
+    Knots: ``(t0, 0)`` and ``(times[i], c_i L / c_N)`` with ``c_i`` the cumulative chord length
+    of the waypoints (the first waypoint's own time is merged into the start); monotone cubic
+    (PCHIP) speed, blended from ``start_speed`` over ``blend`` s by a quintic smoothstep,
+    clipped to ``[0, max_speed]`` and integrated at ``dt``. Returns ``(t, s, ds, dds)`` with
+    ``t`` from 0 (relative to ``t0``).
+    """
+    from scipy.interpolate import PchipInterpolator
+
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
+    total = chord[-1] if chord[-1] > 0 else 1.0
+    tk = np.concatenate([[0.0], times[1:] - t0])
+    sk = np.concatenate([[0.0], chord[1:] * (length / total)])
+    keep = np.concatenate([[True], np.diff(tk) > 1e-9])
+    spline = PchipInterpolator(tk[keep], sk[keep])
+    n = int(round(tk[-1] / dt)) + 1
+    t = dt * np.arange(n)
+    ds_p = np.clip(spline.derivative()(t), 0.0, None)
+    x = np.clip(t / max(blend, 1e-9), 0.0, 1.0)
+    w = x**3 * (10 - 15 * x + 6 * x**2)
+    ds = np.clip(w * ds_p + (1 - w) * start_speed, 0.0, max_speed)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * dt)])
+    dds = np.gradient(ds, dt) if n > 1 else np.zeros(n)
+    return t, s, ds, dds
 
 
 def _hold(times, positions, quats, t0, p0, q0, dt) -> Segment:

@@ -5,11 +5,17 @@ Per inference (paper Sections II-A, III):
 1. The intents after the take-over time are mapped on the surface model S fitted from the
    demonstrations' contact poses (:class:`scp_wbc.mapping.SimilarityMapper`, eq. joint_loss;
    closest-point projection when the mapper is not available). Intents farther than
-   ``free_distance[1]`` from S are approach / lift-off poses and keep their height along the
-   normal; between ``free_distance[0]`` and ``free_distance[1]`` the height is blended in
-   smoothly; closer ones lie on S.
-2. Orientation (``orientation``): ``"aligned"`` (default) puts the tool axis on the model's
-   inward normal tilted by the task's nominal blade angle (sign and rotation about the normal
+   ``free_distance[1]`` from S are approach / lift-off poses and are kept as predicted;
+   between ``free_distance[0]`` and ``free_distance[1]`` height and orientation are blended
+   in smoothly; closer ones lie on S. Intents outside the demonstrated region (the model's
+   ``domain_radius``), where S would extrapolate, are kept as predicted unless
+   ``constrain_outside``.
+2. Normal (``normal_source``): ``"prior"`` takes the tool axis of the orientation prior of
+   eq. (weighted_orientation) at the mapped point (how the demonstrator held the tool against
+   the surface), ``"surface"`` the normal of S(u, v); ``"auto"`` (default) uses the prior for
+   an untilted tool (sponge) and S for a tilted blade (squeegee: its demonstrations lean both
+   ways, so their mean axis is not the normal). Orientation (``orientation``): ``"aligned"``
+   (default) puts the tool axis on that inward normal tilted by the task's nominal blade angle (sign and rotation about the normal
    from the intent), ``"prior"`` takes the orientation prior of eq. (weighted_orientation)
    (the Karcher mean of the neighbouring demonstration orientations), ``"intent"`` keeps the
    policy's. The prior averages demonstrations whose yaw and blade-lean sign follow the
@@ -46,7 +52,9 @@ class SCPConfig:
     """SCP execution settings (see the module docstring)."""
 
     orientation: Literal["aligned", "prior", "intent"] = "aligned"
+    normal_source: Literal["auto", "prior", "surface"] = "auto"
     free_distance: tuple[float, float] = (0.008, 0.02)  # m
+    constrain_outside: bool = False  # map intents outside the demonstrated region too
     mapper: dict[str, Any] = field(default_factory=dict)  # SimilarityMapper options
     use_mapper: bool = True
     force_ref: float | None = None  # N; None: from the demonstrations
@@ -185,24 +193,46 @@ class SCPMethod(Method):
             res = self._mapper.map(positions, quats, previous=self._prev_map)
             self._prev_map = res
             P, N, d = res.positions, res.normals, np.asarray(res.surface_offset, float)
+            inside = np.asarray(res.in_domain, bool) if len(res.in_domain) == len(P) else np.ones(len(P), bool)
             if cfg.orientation == "prior":
                 prior_q = res.quats
         else:
             proj = model.project(positions)
             P, N, d = np.asarray(proj.point, float), np.asarray(proj.normal, float), np.asarray(proj.distance, float)
+            inside = np.asarray(proj.in_domain, bool)
+        if self._normal_source() == "prior":
+            # the demonstrations' tool axis at the mapped point (eq. weighted_orientation), i.e.
+            # the normal as the demonstrator held the tool against the surface
+            qp = prior_q if prior_q is not None else model.orientation(P)
+            N = -qt.quat_to_matrix(qp)[:, :, 2]
+            N /= np.linalg.norm(N, axis=1, keepdims=True)
         P, N = self.correction.apply(model, P, N, positions)
         d0, d1 = cfg.free_distance
         w_free = _smoothstep((d - d0) / max(d1 - d0, 1e-9))
+        if not cfg.constrain_outside:
+            # outside the demonstrated region S is an extrapolation: keep the intent there
+            w_free = np.where(inside, w_free, 1.0)
         pos = P + (w_free * np.maximum(d, 0.0))[:, None] * N
+        pos = np.where((w_free >= 1.0)[:, None], positions, pos)
         if cfg.orientation == "aligned":
             q = aligned_quats(quats, N, self._tilt or 0.0)
         elif cfg.orientation == "prior":
             q = prior_q if prior_q is not None else (model.orientation(P) if model.has_orientations else quats)
         else:
             q = quats
+        q = qt.make_continuous(qt.normalize(q))
+        qi = qt.make_continuous(qt.normalize(quats), reference=q[0])
+        # the surface constraint fades out with the height: free-space intents keep their orientation
+        q = qt.slerp(q, qi, w_free)
         on_surface = 1.0 - w_free
-        return {"positions": pos, "quats": qt.make_continuous(qt.normalize(q)), "normals": N,
+        return {"positions": pos, "quats": qt.make_continuous(q), "normals": N,
                 "contact": on_surface, "distance": d}
+
+    def _normal_source(self) -> str:
+        src = self.config.normal_source
+        if src == "auto":
+            return "prior" if (not self._tilt and self.surface.has_orientations) else "surface"
+        return src
 
     def _maybe_reregister(self, robot_state: RobotState) -> None:
         cfg = self.config
