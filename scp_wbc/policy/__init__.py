@@ -7,10 +7,23 @@ Typical use::
     intents = policy.predict(obs_history, seed=0)    # 16 future tool poses (+ extras)
 """
 
-from scp_wbc.policy.checkpoint import CheckpointError, load_checkpoint, load_policy, save_checkpoint
-from scp_wbc.policy.config import PolicyConfig, apply_overrides, preset
-from scp_wbc.policy.diffusion import DiffusionPolicy
-from scp_wbc.policy.intents import Intents, Observation, PolicyInputError, PolicyOutputError
+import importlib
+from typing import Any
+
+#: public name -> defining module; imported on first use so that ``scp-wbc --help`` stays fast
+_EXPORTS = {
+    "CheckpointError": "checkpoint", "load_checkpoint": "checkpoint", "load_policy": "checkpoint",
+    "save_checkpoint": "checkpoint", "PolicyConfig": "config", "apply_overrides": "config", "preset": "config",
+    "DiffusionPolicy": "diffusion", "Intents": "intents", "Observation": "intents",
+    "PolicyInputError": "intents", "PolicyOutputError": "intents",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"scp_wbc.policy.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'scp_wbc.policy' has no attribute {name!r}")
+
 
 __all__ = [
     "CheckpointError",
