@@ -39,7 +39,7 @@ class RunLog:
         ori_error: (T,) angle between the tool axis and its nominal axis on the true surface
             (sponge: ``-normal``; squeegee: ``-normal`` tilted by the nominal blade angle), rad.
         cell_wipes: (C,) for each initially stained cell, the number of distinct strokes whose
-            footprint passed over it while in contact.
+            footprint passed over it in contact while it was still stained (until removed).
         events: unsafe events ``[{kind, time, detail}]``.
         meta: task, robot, method, seed, n_cells, time_budget, clean_time, ...
     """

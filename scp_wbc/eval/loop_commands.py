@@ -125,9 +125,16 @@ def _prior(args: argparse.Namespace) -> int:
 
     prior = fit_demo_prior(args.demos, max_points=args.max_points)
     s_path, j_path = prior.save(Path(args.checkpoint).with_suffix(""))
-    p, _, _ = contact_data(args.demos, max_points=2000, seed=1)
-    d = np.abs(prior.surface.project(p).distance)
-    print(f"surface model from {prior.n_points} contact samples: RMS residual {1e3 * float(np.sqrt(np.mean(d**2))):.2f} mm; "
+    from scp_wbc import quaternion as qt
+
+    p, q, _ = contact_data(args.demos, max_points=2000, seed=1)
+    pr = prior.surface.project(p)
+    d = np.abs(pr.distance)
+    axis = -qt.quat_to_matrix(q)[:, :, 2]
+    ang = np.degrees(np.arccos(np.clip(np.sum(axis * pr.normal, axis=1), -1.0, 1.0)))
+    print(f"surface model from {prior.n_points} contact samples: RMS residual {1e3 * float(np.sqrt(np.mean(d**2))):.2f} mm, "
+          f"angle between S's normal and the demonstrated tool axis: median {float(np.median(ang)):.1f} deg, "
+          f"95th percentile {float(np.percentile(ang, 95)):.1f} deg (a tilted blade adds its tilt); "
           f"force reference {prior.force_ref:.2f} N -> {s_path}, {j_path}")
     return 0
 

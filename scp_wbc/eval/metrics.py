@@ -5,12 +5,14 @@ Definitions (all on the recorded stream, world frame, SI units unless the name s
 - **success**: every stained cell was removed within the time budget and no unsafe event
   (over-force, a robot link touching the surface, a joint limit reached) occurred.
 - **AWT** (average wipe times): the mean, over the cells that were stained at the start, of the
-  number of distinct wiping strokes whose tool footprint passed over the cell while the tool
-  was in contact with the surface. A *stroke* is one pass: it starts when the tool touches the
-  surface and ends when contact is lost or the tangential direction of motion reverses (turn
-  of more than 90 deg), so a back-and-forth wipe over a spot counts two wipes. A single clean
-  pass over every stain gives AWT = 1; overlapping passes and re-wipes raise it. Reported for
-  successful trials only (``None`` otherwise).
+  number of wiping strokes it took to remove the cell: the distinct strokes whose tool footprint
+  passed over the cell, with the tool in contact with the surface, while the cell was still
+  stained (the stroke that removed it included; strokes without valid contact count too, later
+  strokes over the clean cell do not). A *stroke* is one pass: it starts when the tool touches
+  the surface and ends when contact is lost (> 50 ms) or the tangential motion reverses (turn of
+  more than 90 deg), so a back-and-forth wipe over a spot counts two wipes. Removing every stain
+  with one pass gives AWT = 1; stubborn stains (that need several valid passes), passes with bad
+  contact and missed spots raise it. Reported for successful trials only (``None`` otherwise).
 - **SAE** (surface-alignment error), over samples in contact: position SAE = |signed distance|
   of the tool contact point to the true surface (mm); orientation SAE = angle between the tool
   axis and its nominal axis on the true surface (deg; sponge: the inward normal; squeegee: the

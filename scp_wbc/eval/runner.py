@@ -543,6 +543,8 @@ class ClosedLoop:
         result rounded up to whole ticks.
         """
         loop = self.loop
+        if hasattr(self.policy, "set_time"):  # scripted / replay policies read the clock
+            self.policy.set_time(t)
         w0 = time.perf_counter()
         pred = self.policy.predict(obs_hist, seed=seed * 100003 + self._n_infer)
         w1 = time.perf_counter()

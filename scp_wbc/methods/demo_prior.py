@@ -17,6 +17,12 @@ from typing import Any
 import numpy as np
 
 
+#: Ridge of the kernel-weight fit. Demonstrations cover the surface in lanes; the fit's own
+#: default (1e-3) then follows the sponge's compression noise between lanes and tilts the normal
+#: by tens of degrees (2 whiteboard episodes: median 35 deg), 0.1 keeps it within a few degrees.
+DEFAULT_RIDGE = 0.1
+
+
 class DemoPriorError(ValueError):
     """No usable contact data, or no prior file / dataset to build one from."""
 
@@ -84,12 +90,23 @@ def contact_data(path: str | Path, *, max_points: int = 6000, force_min: float =
 
 def fit_demo_prior(path: str | Path, *, surface_config: Any = None, max_points: int = 6000,
                    seed: int = 0) -> DemoPrior:
-    """Fit the surface encoding and the force reference from a demonstration dataset."""
-    from scp_wbc.surface import SurfaceModel
+    """Fit the surface encoding and the force reference from a demonstration dataset.
+
+    The force reference is the median in-contact normal force; the surface is fitted on the
+    samples whose force is within 40 % of it (steady wiping, consistent compression), with
+    ``SurfaceConfig(ridge=DEFAULT_RIDGE)`` unless ``surface_config`` is given.
+    """
+    from scp_wbc.surface import SurfaceConfig, SurfaceModel
 
     p, q, f = contact_data(path, max_points=max_points, seed=seed)
-    model = SurfaceModel.fit(p, q, surface_config)
-    return DemoPrior(surface=model, force_ref=float(np.median(f)), n_points=len(p), source=str(path))
+    f_med = float(np.median(f))
+    steady = np.abs(f - f_med) <= 0.4 * f_med  # drop touch-down / lift-off samples (other compression)
+    if steady.sum() >= 10:
+        p_fit, q_fit = p[steady], q[steady]
+    else:
+        p_fit, q_fit = p, q
+    model = SurfaceModel.fit(p_fit, q_fit, surface_config or SurfaceConfig(ridge=DEFAULT_RIDGE))
+    return DemoPrior(surface=model, force_ref=f_med, n_points=len(p_fit), source=str(path))
 
 
 def prior_for_checkpoint(checkpoint: str | Path, demos: str | Path | None = None, *,

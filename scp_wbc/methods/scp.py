@@ -12,9 +12,11 @@ Per inference (paper Sections II-A, III):
    ``constrain_outside``.
 2. Normal (``normal_source``): ``"prior"`` takes the tool axis of the orientation prior of
    eq. (weighted_orientation) at the mapped point (how the demonstrator held the tool against
-   the surface), ``"surface"`` the normal of S(u, v); ``"auto"`` (default) uses the prior for
-   an untilted tool (sponge) and S for a tilted blade (squeegee: its demonstrations lean both
-   ways, so their mean axis is not the normal). Orientation (``orientation``): ``"aligned"``
+   the surface), ``"surface"`` the normal of S(u, v); ``"auto"`` (default) is the prior when
+   the demonstrations carry orientations. For a tilted blade (squeegee), whose demonstrations
+   lean both ways, each demonstration's normal is its tool axis un-leaned by the nominal angle
+   (the sign closer to S's normal), averaged over the K nearest demonstrations. S's own normal
+   is the less accurate source where the demonstrations cover the surface in sparse lanes. Orientation (``orientation``): ``"aligned"``
    (default) puts the tool axis on that inward normal tilted by the task's nominal blade angle (sign and rotation about the normal
    from the intent), ``"prior"`` takes the orientation prior of eq. (weighted_orientation)
    (the Karcher mean of the neighbouring demonstration orientations), ``"intent"`` keeps the
@@ -200,12 +202,15 @@ class SCPMethod(Method):
             proj = model.project(positions)
             P, N, d = np.asarray(proj.point, float), np.asarray(proj.normal, float), np.asarray(proj.distance, float)
             inside = np.asarray(proj.in_domain, bool)
-        if self._normal_source() == "prior":
+        src = self._normal_source()
+        if src == "prior" and not self._tilt:
             # the demonstrations' tool axis at the mapped point (eq. weighted_orientation), i.e.
             # the normal as the demonstrator held the tool against the surface
             qp = prior_q if prior_q is not None else model.orientation(P)
             N = -qt.quat_to_matrix(qp)[:, :, 2]
             N /= np.linalg.norm(N, axis=1, keepdims=True)
+        elif src == "prior":
+            N = self._demo_normals(P, N)
         P, N = self.correction.apply(model, P, N, positions)
         d0, d1 = cfg.free_distance
         w_free = _smoothstep((d - d0) / max(d1 - d0, 1e-9))
@@ -231,8 +236,42 @@ class SCPMethod(Method):
     def _normal_source(self) -> str:
         src = self.config.normal_source
         if src == "auto":
-            return "prior" if (not self._tilt and self.surface.has_orientations) else "surface"
+            return "prior" if self.surface.has_orientations else "surface"
         return src
+
+    def _demo_normals(self, P: np.ndarray, N_surface: np.ndarray) -> np.ndarray:
+        """Normals from the demonstrated orientations of a tilted blade, at points ``P``.
+
+        Each demonstration's tool is leaned by +-tilt about its x axis; of the two axes
+        ``-R Rx(-+tilt) e_z`` the one closer to S's normal is that sample's normal. The normal at
+        ``P`` is their mean over the K nearest demonstration points, weighted by
+        ``(d - ||P - p_i||) / d`` as eq. (weighted_orientation).
+        """
+        from scipy.spatial import cKDTree
+
+        model = self.surface
+        if getattr(self, "_dn", None) is None:
+            pts = np.asarray(model.demo_points, float)
+            R = qt.quat_to_matrix(model.demo_quats)
+            ns_demo = np.asarray(model.normal(model.to_uv(pts)), float)
+            t = float(self._tilt)
+            cands = []
+            for sgn in (1.0, -1.0):
+                a = sgn * t
+                # tool axis leaned by a about x: -n in tool frame is (0, sin a, cos a)
+                cands.append(-(R[:, :, 1] * np.sin(a) + R[:, :, 2] * np.cos(a)))
+            pick = np.sum(cands[0] * ns_demo, axis=1) >= np.sum(cands[1] * ns_demo, axis=1)
+            n_demo = np.where(pick[:, None], cands[0], cands[1])
+            self._dn = (cKDTree(pts), pts, n_demo / np.linalg.norm(n_demo, axis=1, keepdims=True))
+        tree, pts, n_demo = self._dn
+        k = min(int(model.config.k_neighbours), len(pts))
+        dist, idx = tree.query(P, k=k)
+        dist, idx = dist.reshape(len(P), -1), idx.reshape(len(P), -1)
+        d = dist.max(axis=1, keepdims=True) * 1.0001 + 1e-9
+        w = (d - dist) / d
+        n = np.einsum("pk,pkc->pc", w, n_demo[idx])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        return n
 
     def _maybe_reregister(self, robot_state: RobotState) -> None:
         cfg = self.config

@@ -186,14 +186,21 @@ class PolicyConfig:
 
 def cpu_config() -> PolicyConfig:
     """Small preset for CPU training (2 cameras, 84x84 crops from 96x96, ResNet-18 width 16,
-    two-level U-Net 64-128); a higher learning rate (1e-3) suits its short schedule."""
-    return PolicyConfig(name="cpu", train=TrainConfig(lr=1e-3))
+    two-level U-Net 64-128).
+
+    Its short schedule (2000 steps) uses lr 1e-3 and predicts the clean action sequence
+    (``prediction_type: sample``): with a few hundred CPU steps, epsilon prediction had not yet
+    learnt the observation conditioning (open-loop error above the hold-position baseline on
+    whiteboard demonstrations) while sample prediction had. ``paper`` keeps epsilon / 1e-4.
+    """
+    return PolicyConfig(name="cpu", diffusion=DiffusionConfig(prediction_type="sample"), train=TrainConfig(lr=1e-3))
 
 
 def paper_config() -> PolicyConfig:
     """Paper-sized preset (3 cameras, 230x230 crops from 240x240, full-width ResNet-18, U-Net)."""
     return PolicyConfig(
         name="paper",
+        diffusion=DiffusionConfig(prediction_type="epsilon"),
         encoder=EncoderConfig(cameras=["wrist", "front", "side"], image_size=(240, 240), crop=(230, 230), width=64, feature_dim=64,
                               proprio_hidden=256, proprio_dim=64),
         denoiser=DenoiserConfig(step_embed_dim=128, down_dims=[256, 512, 1024], n_emb=256, n_head=4, n_layer=8),

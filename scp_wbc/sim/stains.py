@@ -352,7 +352,8 @@ class StainField:
 
     ``dirty[i, j]`` is True while the cell centred at ``(xs[i], ys[j])`` is stained.
     ``initial`` is the layout's mask at reset. ``wipe_count[i, j]`` counts the distinct
-    in-contact strokes whose footprint passed over the cell (see :meth:`begin_stroke`).
+    in-contact strokes whose footprint passed over the cell while it was still stained,
+    including the stroke that removed it (see :meth:`begin_stroke`).
     ``need[i, j]`` is the number of valid passes still needed (a stain's ``passes``); one valid
     stroke lowers it by one (once per stroke; every valid update when no stroke is open).
     """
@@ -489,9 +490,9 @@ class StainField:
           (the lean may point either way along the stroke) and the roll about tool y within
           ``angle_tol_deg`` of 0.
 
-        Cells under the footprint (sponge rectangle / squeegee band) are also counted once per
-        stroke in ``wipe_count`` whenever the tool is in contact during a stroke started with
-        :meth:`begin_stroke`, valid or not.
+        Stained cells under the footprint (sponge rectangle / squeegee band) are also counted once
+        per stroke in ``wipe_count`` whenever the tool is in contact during a stroke started with
+        :meth:`begin_stroke`, valid or not (wipes that did not remove the cell count too).
         """
         if not bool(getattr(contact, "in_contact", False)):
             return 0
@@ -501,7 +502,7 @@ class StainField:
             return 0
         chk = self.check_contact(contact, tool_pose, n, d, tool_spec, contact_spec)
         if self._stroke >= 0 and chk.in_contact and chk.distance_ok:
-            new = mask & ~self._stroke_mask[si, sj]
+            new = mask & ~self._stroke_mask[si, sj] & self.dirty[si, sj]
             self.wipe_count[si, sj] += new
             self._stroke_mask[si, sj] |= mask
         if not chk.valid:

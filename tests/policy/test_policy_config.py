@@ -14,6 +14,8 @@ def test_presets_are_valid_and_round_trip():
     paper = preset("paper")
     assert paper.encoder.crop == (230, 230) and paper.encoder.width == 64 and len(paper.encoder.cameras) == 3
     assert paper.train.lr == 1e-4 and paper.train.weight_decay == 1e-6 and paper.train.batch_size == 64
+    assert paper.diffusion.prediction_type == "epsilon" and paper.diffusion.clip_sample
+    assert paper.diffusion.beta_schedule == "squaredcos_cap_v2"
     assert preset("cpu").action_dim == 3 + 6 + 1 + 1 + 3
 
 

@@ -204,6 +204,13 @@ def test_wipe_count_counts_each_stroke_once(whiteboard):
         f.end_stroke()
     assert f.n_remaining == f.n_initial
     assert np.all(f.wipe_count[f.initial] == 2)
+    # a valid stroke removes the cells (3rd wipe); strokes over the clean cells are not counted
+    for stroke, contact in ((2, FakeContact()), (3, FakeContact())):
+        f.begin_stroke(stroke)
+        for x in np.linspace(-0.1, 0.1, 40):
+            f.update(contact, tool_over(surf, x, 0.0, height=-0.002), surf, task.tool, task.contact)
+    assert f.clean
+    assert np.all(f.wipe_count[f.initial] == 3)
 
 
 def test_stubborn_stain_needs_two_valid_strokes(whiteboard):

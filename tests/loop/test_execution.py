@@ -1,0 +1,68 @@
+"""Execution methods on identical noisy intents (a replayed operator run): what SCP adds over DP.
+
+The intents are a recorded scripted-operator run plus 4 mm noise per intent and 4 mm per
+prediction, i.e. a policy that is right on average but random from sample to sample. DP
+executes them as they come and jumps at every hand-over; SCP maps them on the surface model
+fitted from the same run and rolls out DMPs from the running state, and regulates the force.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def runs():
+    from scp_wbc.eval.metrics import trial_metrics
+    from scp_wbc.eval.runner import ClosedLoop, LoopConfig, to_run_log
+    from scp_wbc.methods import make_method
+    from scp_wbc.methods.demo_prior import DemoPrior
+    from scp_wbc.methods.replay_policy import ReplayPolicy
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.stains import StainField
+    from scp_wbc.sim.task import load_task
+    from scp_wbc.surface import SurfaceModel
+
+    task = load_task("whiteboard")
+    robot = load_robot("iiwa14")
+
+    def stains():
+        return StainField.from_spec(task.stains, task.surface.size, np.random.default_rng(1))
+
+    expert = to_run_log(ClosedLoop(task, robot, make_method("expert"), loop=LoopConfig(time_budget=14.0))
+                        .run(stains(), seed=1))
+    budget = float(expert.time[-1])
+    m = expert.in_contact & (expert.force_est > 1.0)
+    prior = DemoPrior(SurfaceModel.fit(expert.tool_pos[m], expert.tool_quat[m]),
+                      float(np.median(expert.force_est[m])), int(m.sum()))
+    out = {}
+    for name in ("dp", "scp"):
+        policy = ReplayPolicy(expert, noise=0.004, offset_noise=0.004, seed=5)
+        method = make_method(name, **({"prior": prior} if name == "scp" else {}))
+        loop = LoopConfig(time_budget=budget, latency=0.05)
+        res = ClosedLoop(task, robot, method, policy, loop=loop).run(stains(), seed=1)
+        log = to_run_log(res)
+        out[name] = (log, trial_metrics(log), res)
+    return out, prior
+
+
+def test_scp_is_smoother_than_dp(runs):
+    out, _ = runs
+    dp, scp = out["dp"][1], out["scp"][1]
+    assert np.isfinite(dp.peak_acc) and np.isfinite(scp.peak_acc)
+    assert scp.peak_acc < 0.6 * dp.peak_acc, (scp.peak_acc, dp.peak_acc)
+
+
+def test_scp_regulates_the_demonstrated_force(runs):
+    out, prior = runs
+    log = out["scp"][0]
+    f = log.force_gt[log.in_contact]
+    assert f.size > 100
+    assert abs(float(np.median(f)) - prior.force_ref) < 3.0
+    assert out["scp"][1].unsafe_events == 0
