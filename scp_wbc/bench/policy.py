@@ -69,6 +69,7 @@ def run(args: argparse.Namespace) -> list[dict]:
         out.append(figure(BENCH, "infer_median", statistics.median(lat), "ms", config=name,
                           ddim_steps=cfg.diffusion.inference_steps, threads=args.threads, device=device.type))
         out.append(figure(BENCH, "infer_p90", float(np.percentile(lat, 90)), "ms", config=name))
+        out.append(figure(BENCH, "infer_min", min(lat), "ms", config=name))
         pol.train()
         b = cfg.train.batch_size if (name == "cpu" or device.type == "cuda") else args.paper_cpu_batch
         opt = torch.optim.AdamW(pol.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
