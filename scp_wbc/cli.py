@@ -51,12 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    if extra:
-        if getattr(args, "bench_args", None) is not None:  # a benchmark parses its own options
-            args.bench_args = list(args.bench_args) + extra
-        else:
-            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # `bench NAME ...`: everything after NAME belongs to the benchmark's own parser
+    bench_args = None
+    first = next((k for k, a in enumerate(argv) if not a.startswith("-")), None)
+    if first is not None and argv[first] == "bench" and len(argv) > first + 1 and not argv[first + 1].startswith("-"):
+        bench_args, argv = argv[first + 2:], argv[:first + 2]
+    args = parser.parse_args(argv)
+    if bench_args is not None:
+        args.bench_args = bench_args
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     if not getattr(args, "func", None):

@@ -28,8 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     bsub = p.add_subparsers(dest="bench", metavar="NAME", required=True)
     for name, text in BENCHES.items():
         bp = bsub.add_parser(name, help=text, description=text, add_help=False)
-        bp.add_argument("bench_args", nargs=argparse.REMAINDER, help="--json, --help and the benchmark's options")
-        bp.set_defaults(func=_run)
+        bp.set_defaults(func=_run, bench_args=[])
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -7,6 +7,7 @@ raw :class:`~scp_wbc.eval.runner.EpisodeResult`).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,7 +87,9 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
         from scp_wbc.policy.checkpoint import load_policy
 
         setup.checkpoint = resolve_checkpoint(str(task_name), str(robot_name), checkpoint)
-        torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+        # one intra-op thread: the 1 kHz loop shares the CPU, and the small cpu-config network
+        # infers faster on one thread than on two contended ones
+        torch.set_num_threads(int(os.environ.get("SCP_WBC_TORCH_THREADS", "1")))
         setup.policy = load_policy(setup.checkpoint)
         if method == "scp":
             from scp_wbc.methods.demo_prior import prior_for_checkpoint
