@@ -27,7 +27,14 @@ Per inference (paper Sections II-A, III):
    (:mod:`scp_wbc.methods.primitive`).
 4. References carry the model's contact frame (point, normal) and the force reference (the
    median normal force of the demonstrations) where the reference lies on S: the controller
-   aligns the tool with the normal and regulates the force there.
+   aligns the tool with the normal and regulates the force there. "On S" is judged on the
+   reference itself as well as on the mapped intents: force regulation is on wherever the
+   intents' contact weight is above 1/2 (with the reference less than ``free_distance[1]``
+   above S) or the reference is less than ``free_distance[0]`` above S (or below it), and while the tool touches (estimated force above ``touch_force``)
+   it stays on until the reference has risen ``free_distance[0]`` off S, so a lift-off first
+   moves the reference away along the normal and only then releases the force. The reference
+   (and every mapped intent) is kept at most ``max_depth`` below S, about the tool's
+   compression at 1.2 times the force reference.
 
 Re-registration (robustness to a moved surface): with ``reregister`` on, the contact points
 the tool actually touched (estimated from the tool pose while the estimated normal force is
@@ -63,6 +70,8 @@ class SCPConfig:
     reregister: bool = True
     reregister_min_points: int = 30
     max_correction: float = 0.03  # m, largest offset accepted from re-registration
+    max_depth: float | None = None  # m below S the reference may reach; None: from the tool's compliance
+    touch_force: float = 1.0  # N, estimated normal force above which the tool counts as touching
     primitive: PrimitiveConfig = field(default_factory=PrimitiveConfig)
 
 
@@ -107,6 +116,30 @@ class SurfaceCorrection:
         n2 = normals - b * fr.axes[:, 0][None] - c * fr.axes[:, 1][None]
         n2 /= np.linalg.norm(n2, axis=1, keepdims=True)
         return points + off[:, None] * normals, n2
+
+
+_DEFAULT_DEPTH = 0.006  # m, depth limit below S when the tool's compliance is unknown
+_DEEPEST = 0.05  # m: projections deeper than this below S are taken as failed (far outside S)
+
+
+def tool_depth(tool: Any, force: float) -> float:
+    """Compression (m) of the tool's compliant part at ``force`` N, capped at its travel."""
+    kind = getattr(tool, "type", "")
+    if kind == "sponge":
+        from scp_wbc.sim.tools import sponge_force
+
+        spec = tool.sponge
+        lo, hi = 0.0, float(spec.travel)
+        if float(sponge_force(spec, hi)) <= force:
+            return hi
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if float(sponge_force(spec, mid)) < force else (lo, mid)
+        return 0.5 * (lo + hi)
+    if kind == "squeegee":
+        spec = tool.squeegee
+        return float(min(max((force - spec.preload) / spec.stiffness, 1e-3), spec.travel))
+    return _DEFAULT_DEPTH
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -173,11 +206,20 @@ class SCPMethod(Method):
             self._mapper = SimilarityMapper(self.surface, MappingConfig(**opts))
 
     def attach(self, loop: Any, stains: Any, seed: int) -> None:
-        """Reads the task's nominal blade angle (the tool's spec, not the world)."""
+        """Reads the task's nominal blade angle and the tool's compliance (its spec, not the world)."""
+        tool = getattr(loop.task, "tool", None)
         if self._tilt is None:
-            tool = getattr(loop.task, "tool", None)
             ang = float(getattr(loop.task.contact, "nominal_angle_deg", 0.0) or 0.0)
             self._tilt = np.radians(ang) if getattr(tool, "type", "") == "squeegee" else 0.0
+        if self.config.max_depth is None and tool is not None:
+            self._max_depth = tool_depth(tool, 1.2 * self.force_ref)
+
+    @property
+    def max_depth(self) -> float:
+        """Largest depth (m) of the reference below S."""
+        if self.config.max_depth is not None:
+            return float(self.config.max_depth)
+        return float(getattr(self, "_max_depth", _DEFAULT_DEPTH))
 
     def reset(self, obs0: Any, robot_state: RobotState, t: float = 0.0) -> None:
         super().reset(obs0, robot_state, t)
@@ -219,6 +261,10 @@ class SCPMethod(Method):
             w_free = np.where(inside, w_free, 1.0)
         pos = P + (w_free * np.maximum(d, 0.0))[:, None] * N
         pos = np.where((w_free >= 1.0)[:, None], positions, pos)
+        # intents kept as predicted never reach deeper than the tool's compression below S
+        d_pos = np.sum((pos - P) * N, axis=1)
+        lift = np.where((d_pos < -self.max_depth) & (d_pos > -_DEEPEST), -self.max_depth - d_pos, 0.0)
+        pos = pos + lift[:, None] * N
         if cfg.orientation == "aligned":
             q = aligned_quats(quats, N, self._tilt or 0.0)
         elif cfg.orientation == "prior":
@@ -273,6 +319,53 @@ class SCPMethod(Method):
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         return n
 
+    def reference_distance(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distance (m, + free side) of points (K,3) from the corrected S, S's normal there
+        (K,3) and whether the distance is trustworthy (inside the demonstrated region)."""
+        pr = self.surface.project(positions)
+        P = np.asarray(pr.point, float)
+        Ns = np.asarray(pr.normal, float)
+        P, Ns = self.correction.apply(self.surface, P, Ns, positions)
+        d = np.sum((positions - P) * Ns, axis=1)
+        return d, Ns, np.asarray(pr.in_domain, bool)
+
+    def _contact_along(self, seg: Segment, ts: np.ndarray, w: np.ndarray, robot_state: RobotState
+                       ) -> np.ndarray:
+        """Force-regulation flag (K,) of a segment; pushes the reference up to ``max_depth`` below S.
+
+        On where the intents' contact weight ``w`` (K,) is above 1/2 and the reference is less
+        than ``free_distance[1]`` above S, or the reference is within ``free_distance[0]`` above
+        S (or below it); while the tool touches, on from the start until the reference first
+        rises ``free_distance[0]`` off S.
+        """
+        K = len(seg)
+        sub = np.unique(np.concatenate([np.arange(0, K, 20), [K - 1]]))
+        d, Ns, inside = self.reference_distance(seg.positions[sub])
+        touching = float(robot_state.force_normal) > self.config.touch_force
+        valid = (inside | touching) & (d > -_DEEPEST)
+        d_on = float(self.config.free_distance[0])
+        # the reference never deeper than the tool's compression below S
+        depth = np.where(valid, np.maximum(-self.max_depth - d, 0.0), 0.0)
+        if np.any(depth > 0):
+            ks = ts[sub]
+            up = np.interp(ts, ks, depth)
+            n_up = np.stack([np.interp(ts, ks, Ns[:, i]) for i in range(3)], axis=1)
+            n_up /= np.maximum(np.linalg.norm(n_up, axis=1, keepdims=True), 1e-12)
+            seg.positions = seg.positions + up[:, None] * n_up
+            d = d + depth
+        d_far = float(self.config.free_distance[1])
+        near = np.interp(ts, ts[sub], (valid & (d < d_on)).astype(float)) > 0.5
+        off = np.interp(ts, ts[sub], (valid & (d >= d_on)).astype(float)) > 0.5
+        far = np.interp(ts, ts[sub], (valid & (d >= d_far)).astype(float)) > 0.5
+        # intents on S while the reference is still far above it (it lags behind them) do not
+        # switch force regulation on in free space
+        contact = ((w > 0.5) & ~far) | near
+        if touching:
+            lifted = np.flatnonzero(off & (w <= 0.5))
+            end = int(lifted[0]) if len(lifted) else K
+            contact[:end] = True
+        return contact
+
     def _maybe_reregister(self, robot_state: RobotState) -> None:
         cfg = self.config
         pts = robot_state.contact_points
@@ -305,7 +398,7 @@ class SCPMethod(Method):
         w = np.interp(ts, tk, m["contact"])
         N = np.stack([np.interp(ts, tk, m["normals"][:, i]) for i in range(3)], axis=1)
         seg.normals = N / np.linalg.norm(N, axis=1, keepdims=True)
-        seg.contact = w > 0.5
+        seg.contact = self._contact_along(seg, ts, w, robot_state)
         seg.force = np.where(seg.contact, self.force_ref, np.nan)
         seg.intents = intents
         seg.mapped_positions = m["positions"]

@@ -135,6 +135,34 @@ def test_scp_keeps_approach_intents_in_free_space(plane_prior):
     assert m.reference(1.0).force_normal is None
 
 
+def test_scp_keeps_force_regulation_through_a_lift_off_until_the_reference_is_off(plane_prior):
+    """Touching, intents rising 5 cm off S: force stays on until the reference has left S."""
+    m = make_method("scp", prior=plane_prior)
+    rs = _state((0.5, 0.0, 0.15))
+    rs.force_normal = 9.0
+    m.reset(None, rs, 0.0)
+    it = _line_intents(z=0.2, speed=0.05)
+    it.positions[:, 2] = np.linspace(0.16, 0.2, len(it))
+    seg = m.plan(it, rs, 0.05)
+    assert seg.contact[0] and not seg.contact[-1]
+    release = int(np.flatnonzero(~seg.contact)[0])
+    assert seg.positions[release, 2] - 0.15 >= m.config.free_distance[0] - 1e-3
+    assert np.all(seg.contact[:release])
+
+
+def test_scp_never_sends_the_reference_deep_below_the_surface(plane_prior):
+    """Intents 3 cm below S outside the demonstrated region: reference held within max_depth."""
+    m = make_method("scp", prior=plane_prior)
+    rs = _state((0.5, 0.25, 0.152))
+    rs.force_normal = 9.0
+    m.reset(None, rs, 0.0)
+    it = _line_intents(z=0.12, start=(0.5, 0.25), speed=0.02)
+    seg = m.plan(it, rs, 0.05)
+    assert np.all(seg.mapped_positions[:, 2] >= 0.15 - m.max_depth - 1e-6)
+    assert np.all(seg.positions[:, 2] >= 0.15 - m.max_depth - 2e-3)
+    assert np.all(seg.contact)
+
+
 def test_scp_reregisters_a_displaced_surface(plane_prior):
     """Touched points 4 mm above the model: the correction moves the mapped path up by 4 mm."""
     m = make_method("scp", prior=plane_prior)
