@@ -109,6 +109,13 @@ def _derivatives(log: RunLog, window_s: float = 0.1) -> tuple[np.ndarray, np.nda
     order = min(3, w - 1)
     v = savgol_filter(p, w, order, deriv=1, delta=dt, axis=0)
     a = savgol_filter(p, w, order, deriv=2, delta=dt, axis=0)
+    # the half-windows at both ends are polynomial extrapolations that overshoot when an episode
+    # stops while moving: hold the first / last fully windowed value there instead
+    h = w // 2
+    if len(t) > 2 * h + 1:
+        for arr in (v, a):
+            arr[:h] = arr[h]
+            arr[-h:] = arr[-h - 1]
     return v, a
 
 
