@@ -72,6 +72,8 @@ class SCPConfig:
     max_correction: float = 0.03  # m, largest offset accepted from re-registration
     max_depth: float | None = None  # m below S the reference may reach; None: from the tool's compliance
     touch_force: float = 1.0  # N, estimated normal force above which the tool counts as touching
+    approach_speed: float = 0.1  # m/s, fastest approach of the reference towards S within approach_band
+    approach_band: float = 0.04  # m above S
     primitive: PrimitiveConfig = field(default_factory=PrimitiveConfig)
 
 
@@ -140,6 +142,20 @@ def tool_depth(tool: Any, force: float) -> float:
         spec = tool.squeegee
         return float(min(max((force - spec.preload) / spec.stiffness, 1e-3), spec.travel))
     return _DEFAULT_DEPTH
+
+
+def _limit_approach(d: np.ndarray, floor: float, step: float, band: float) -> np.ndarray:
+    """Heights ``d`` (K,) m above S raised so that they stay >= ``floor`` and, below ``band``,
+    fall by at most ``step`` per sample (infinite heights are left alone)."""
+    out = np.maximum(d, floor)
+    prev = out[0]
+    for k in range(1, len(out)):
+        x = out[k]
+        if np.isfinite(x) and np.isfinite(prev) and x < prev and prev < band:
+            x = max(x, prev - step)
+        out[k] = x
+        prev = x
+    return out
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -344,15 +360,20 @@ class SCPMethod(Method):
         touching = float(robot_state.force_normal) > self.config.touch_force
         valid = (inside | touching) & (d > -_DEEPEST)
         d_on = float(self.config.free_distance[0])
-        # the reference never deeper than the tool's compression below S
-        depth = np.where(valid, np.maximum(-self.max_depth - d, 0.0), 0.0)
-        if np.any(depth > 0):
-            ks = ts[sub]
-            up = np.interp(ts, ks, depth)
+        # the reference never deeper than the tool's compression below S, and it approaches S
+        # no faster than approach_speed (a touch-down, not an impact)
+        ks = ts[sub]
+        d_dense = np.interp(ts, ks, np.where(valid, d, np.inf))
+        lim = _limit_approach(d_dense, -self.max_depth, self.config.approach_speed * self.dt,
+                              self.config.approach_band)
+        up = np.where(np.isfinite(d_dense), lim - d_dense, 0.0)
+        if np.any(up > 0):
             n_up = np.stack([np.interp(ts, ks, Ns[:, i]) for i in range(3)], axis=1)
             n_up /= np.maximum(np.linalg.norm(n_up, axis=1, keepdims=True), 1e-12)
             seg.positions = seg.positions + up[:, None] * n_up
-            d = d + depth
+            if K > 1:
+                seg.velocities = seg.velocities + np.gradient(up, self.dt)[:, None] * n_up
+            d = d + up[sub]
         d_far = float(self.config.free_distance[1])
         near = np.interp(ts, ts[sub], (valid & (d < d_on)).astype(float)) > 0.5
         off = np.interp(ts, ts[sub], (valid & (d >= d_on)).astype(float)) > 0.5

@@ -163,6 +163,20 @@ def test_scp_never_sends_the_reference_deep_below_the_surface(plane_prior):
     assert np.all(seg.contact)
 
 
+def test_scp_touches_down_no_faster_than_the_approach_speed(plane_prior):
+    """Intents dropping from 5 cm onto S at once: the reference slows down near S."""
+    m = make_method("scp", prior=plane_prior)
+    rs = _state((0.5, 0.0, 0.2))
+    m.reset(None, rs, 0.0)
+    it = _line_intents(z=0.15, speed=0.05)
+    seg = m.plan(it, rs, 0.05)
+    z = seg.positions[:, 2] - 0.15
+    band = z < m.config.approach_band - 1e-3
+    fall = -np.diff(z) / seg.dt
+    assert np.all(fall[band[1:]] <= 1.1 * m.config.approach_speed)  # limit applied on 20 ms samples
+    assert z[-1] < m.config.free_distance[0] and seg.contact[-1]
+
+
 def test_scp_reregisters_a_displaced_surface(plane_prior):
     """Touched points 4 mm above the model: the correction moves the mapped path up by 4 mm."""
     m = make_method("scp", prior=plane_prior)
