@@ -72,7 +72,7 @@ class SCPConfig:
     max_correction: float = 0.03  # m, largest offset accepted from re-registration
     max_depth: float | None = None  # m below S the reference may reach; None: from the tool's compliance
     touch_force: float = 1.0  # N, estimated normal force above which the tool counts as touching
-    approach_speed: float = 0.1  # m/s, fastest approach of the reference towards S within approach_band
+    approach_speed: float | None = None  # m/s, fastest approach of the reference towards S within approach_band (None: no limit)
     approach_band: float = 0.04  # m above S
     primitive: PrimitiveConfig = field(default_factory=PrimitiveConfig)
 
@@ -364,15 +364,15 @@ class SCPMethod(Method):
         # no faster than approach_speed (a touch-down, not an impact)
         ks = ts[sub]
         d_dense = np.interp(ts, ks, np.where(valid, d, np.inf))
-        lim = _limit_approach(d_dense, -self.max_depth, self.config.approach_speed * self.dt,
-                              self.config.approach_band)
-        up = np.where(np.isfinite(d_dense), lim - d_dense, 0.0)
+        step = np.inf if self.config.approach_speed is None else self.config.approach_speed * self.dt
+        lim = _limit_approach(d_dense, -self.max_depth, step, self.config.approach_band)
+        fin = np.isfinite(d_dense)
+        up = np.zeros(K)
+        up[fin] = lim[fin] - d_dense[fin]
         if np.any(up > 0):
             n_up = np.stack([np.interp(ts, ks, Ns[:, i]) for i in range(3)], axis=1)
             n_up /= np.maximum(np.linalg.norm(n_up, axis=1, keepdims=True), 1e-12)
             seg.positions = seg.positions + up[:, None] * n_up
-            if K > 1:
-                seg.velocities = seg.velocities + np.gradient(up, self.dt)[:, None] * n_up
             d = d + up[sub]
         d_far = float(self.config.free_distance[1])
         near = np.interp(ts, ts[sub], (valid & (d < d_on)).astype(float)) > 0.5

@@ -164,8 +164,10 @@ def test_scp_never_sends_the_reference_deep_below_the_surface(plane_prior):
 
 
 def test_scp_touches_down_no_faster_than_the_approach_speed(plane_prior):
-    """Intents dropping from 5 cm onto S at once: the reference slows down near S."""
-    m = make_method("scp", prior=plane_prior)
+    """Intents dropping from 5 cm onto S at once: the reference slows down near S (when asked)."""
+    from scp_wbc.methods.scp import SCPConfig
+
+    m = make_method("scp", prior=plane_prior, config=SCPConfig(approach_speed=0.1))
     rs = _state((0.5, 0.0, 0.2))
     m.reset(None, rs, 0.0)
     it = _line_intents(z=0.15, speed=0.05)
