@@ -167,3 +167,26 @@ def check_range(source: str, key: str, value: float, lo: float | None = None, hi
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
         raise _fail(source, key, f"value {value!r} out of range [{lo_s}, {hi_s}]")
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps(default=...)`` hook for numpy scalars/arrays and paths."""
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def int_arg(text: str) -> int:
+    """``argparse`` type: an integer, with a one-line error naming the bad text."""
+    import argparse
+
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None

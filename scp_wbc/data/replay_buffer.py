@@ -28,6 +28,8 @@ from typing import Any, Literal
 import numpy as np
 import zarr
 
+from scp_wbc.config import json_default
+
 SCHEMA_ID = "scp-wbc/demos/1"
 
 #: Attributes the buffer manages itself (not settable through ``create(attrs=...)``).
@@ -480,21 +482,11 @@ def _schema_on_disk(root: zarr.Group, path: Path) -> BufferSchema:
 
 
 def _jsonable(v: Any) -> Any:
-    return json.loads(json.dumps(v, default=_json_default))
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+    return json.loads(json.dumps(v, default=json_default))
 
 
 def _check_json(d: dict[str, Any], path: Path) -> None:
     try:
-        json.dumps(d, default=_json_default)
+        json.dumps(d, default=json_default)
     except (TypeError, ValueError) as exc:
         raise ReplayBufferError(f"{path}: attributes must be JSON-serialisable ({exc})") from exc

@@ -8,12 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-
-def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+from scp_wbc.config import int_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,9 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", default="iiwa14", help="robot name, robot YAML or URDF (default iiwa14)")
     p.add_argument("--ee-frame", default=None, help="flange frame (for a bare URDF robot)")
     p.add_argument("--method", default="expert", help="method name (default expert)")
-    p.add_argument("--groups", type=_int, default=5, help="groups with a fixed stain layout (default 5)")
-    p.add_argument("--trials", type=_int, default=20, help="trials per group (default 20)")
-    p.add_argument("--seed", type=_int, default=0, help="evaluation seed (default 0)")
+    p.add_argument("--groups", type=int_arg, default=5, help="groups with a fixed stain layout (default 5)")
+    p.add_argument("--trials", type=int_arg, default=20, help="trials per group (default 20)")
+    p.add_argument("--seed", type=int_arg, default=0, help="evaluation seed (default 0)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--save-logs", action="store_true", help="also save every trial's run log (DIR/logs/*.npz)")
     p.add_argument("--time-budget", type=float, default=None, help="episode time budget s (default: the task's)")

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from scp_wbc.config import json_default
+
 #: Per-sample arrays of a :class:`RunLog` (name -> trailing shape description).
 SERIES = ("time", "q", "dq", "tau", "tool_pos", "tool_quat", "force_est", "force_gt", "in_contact",
           "contact_cmd", "stroke_id", "stains_remaining", "surface_distance", "ori_error")
@@ -81,7 +83,7 @@ class RunLog:
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: np.asarray(getattr(self, name)) for name in SERIES}
         arrays["cell_wipes"] = self.cell_wipes
-        arrays["_json"] = np.array(json.dumps({"events": self.events, "meta": self.meta}, default=_default))
+        arrays["_json"] = np.array(json.dumps({"events": self.events, "meta": self.meta}, default=json_default))
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, **arrays)
         tmp.replace(path)
@@ -103,12 +105,3 @@ class RunLog:
     def field_names(self) -> list[str]:
         return [f.name for f in fields(self)]
 
-
-def _default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")

@@ -5,12 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-
-def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+from scp_wbc.config import int_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,8 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--task", required=True, help="task name in tasks/ or task YAML path")
     p.add_argument("--robot", default="iiwa14", help="robot name, robot YAML or URDF (default iiwa14)")
     p.add_argument("--ee-frame", default=None, help="flange frame (for a bare URDF robot)")
-    p.add_argument("--episodes", type=_int, default=200, help="episodes in the dataset (default 200, as the paper)")
-    p.add_argument("--seed", type=_int, default=0, help="dataset seed (default 0)")
+    p.add_argument("--episodes", type=int_arg, default=200, help="episodes in the dataset (default 200, as the paper)")
+    p.add_argument("--seed", type=int_arg, default=0, help="dataset seed (default 0)")
     p.add_argument("--out", required=True, help="dataset directory (zarr)")
     p.add_argument("--keep-failed", action="store_true", help="also store episodes that did not clean the surface")
     p.add_argument("--time-budget", type=float, default=None, help="episode time budget s (default: the task's)")
