@@ -28,6 +28,20 @@ def time_calls(fn: Callable[[], Any], repeats: int, warmup: int = 3) -> list[flo
     return out
 
 
+def time_calls_cpu(fn: Callable[[], Any], repeats: int, warmup: int = 3) -> tuple[list[float], list[float]]:
+    """Wall and process-CPU seconds of ``repeats`` calls of ``fn`` (CPU time is robust to other
+    processes sharing the cores)."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
+
+
 def median(xs: Iterable[float]) -> float:
     return float(statistics.median(list(xs)))
 

@@ -4,25 +4,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 import numpy as np
 
-from scp_wbc.bench import figure, median, percentile
-
-
-def time_calls_cpu(fn, repeats: int, warmup: int = 3) -> tuple[list[float], list[float]]:
-    """Wall and process-CPU seconds of ``repeats`` calls of ``fn`` (CPU time is robust to other
-    processes sharing the cores)."""
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        c0, t0 = time.process_time(), time.perf_counter()
-        fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return wall, cpu
+from scp_wbc.bench import figure, median, percentile, time_calls_cpu
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
