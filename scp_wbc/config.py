@@ -6,7 +6,9 @@ file, the key path and what was expected, so a typo in a task file never passes 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import re
 import types
 import typing
 from pathlib import Path
@@ -15,6 +17,8 @@ from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 import yaml
 
 T = TypeVar("T")
+
+_FLOAT_RE = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 class ConfigError(ValueError):
@@ -190,3 +194,32 @@ def int_arg(text: str) -> int:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def apply_overrides(obj: T, overrides: list[str], source: str = "--override") -> T:
+    """A copy of dataclass ``obj`` with ``key.path=value`` overrides applied (values parsed as YAML).
+
+    Raises:
+        ConfigError: malformed override, unknown key, or a value of the wrong type / range.
+    """
+    data = to_dict(copy.deepcopy(obj))
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"{source}: expected key=value, got {item!r}")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{source}: cannot parse value of {key!r}: {exc}") from exc
+        if isinstance(value, str) and _FLOAT_RE.fullmatch(value.strip()):
+            value = float(value)  # YAML 1.1 reads "1e-4" as a string
+        node = data
+        parts = key.strip().split(".")
+        for p in parts[:-1]:
+            if not isinstance(node.get(p), dict):
+                raise ConfigError(f"{source}: key '{key}': unknown section {p!r}")
+            node = node[p]
+        if parts[-1] not in node:
+            raise ConfigError(f"{source}: key '{key}': unknown key; expected one of {sorted(node)}")
+        node[parts[-1]] = value
+    return from_dict(type(obj), data, source)

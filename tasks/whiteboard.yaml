@@ -42,3 +42,6 @@ controller:
 approach: {height: 0.05, xy: [0.0, 0.0]}
 episode: {time_budget: 40.0, policy_hz: 10.0, record_hz: 120.0}
 cameras: {size: [96, 96], names: [wrist, front, side]}
+# SCP execution (scp_wbc.methods.scp.SCPConfig): a sponge is wiped on without lifting, so intents
+# up to 3 cm above the surface are held on it (fading out to free space at 6 cm)
+scp: {free_distance: [0.03, 0.06]}

@@ -46,7 +46,8 @@ def check_points(points: np.ndarray, name: str = "points", dim: int = 3) -> np.n
     return p
 
 
-def arc_length_grid(points: np.ndarray, n_steps: int, min_length: float = 1e-9, extra: np.ndarray | None = None):
+def arc_length_grid(points: np.ndarray, n_steps: int, min_length: float = 1e-9, extra: np.ndarray | None = None,
+                    min_radius: float = 0.0):
     """Spline through ``points`` (N, 3) re-sampled at uniform arc length.
 
     The natural cubic spline is over chord length; the arc length is measured on a dense
@@ -54,7 +55,9 @@ def arc_length_grid(points: np.ndarray, n_steps: int, min_length: float = 1e-9, 
     on ``sigma_k = k / n_steps``, k = 0..n_steps, plus ``extra`` channels (N, E) interpolated by
     the same spline and evaluated at the same grid points (or None). Duplicate consecutive
     points are merged (the last sample's ``extra`` is kept); a path shorter than ``min_length``
-    raises :class:`DMPError`.
+    raises :class:`DMPError`. With ``min_radius`` > 0 (m) the learned curvature is capped at
+    ``1 / min_radius``: a reversal (a cusp, where the curvature is unbounded) is learned as a
+    turn of that radius instead of an impulse of the forcing term.
     """
     p = check_points(points)
     chord = np.linalg.norm(np.diff(p, axis=0), axis=1)
@@ -77,9 +80,15 @@ def arc_length_grid(points: np.ndarray, n_steps: int, min_length: float = 1e-9, 
     v, vc, vcc = spline(c_grid, 2)
     yc, ycc = vc[:, :3], vcc[:, :3]
     speed = np.sqrt(np.einsum("ij,ij->i", yc, yc))[:, None]
+    # a reversal is a cusp: |dy/dc| -> 0 there and the curvature is unbounded
+    speed = np.maximum(speed, 1e-3 * max(float(np.median(speed)), 1e-12))
     t = yc / speed
     dy = L * t
-    ddy = L**2 * (ycc - np.einsum("ij,ij->i", ycc, t)[:, None] * t) / speed**2
+    kappa = (ycc - np.einsum("ij,ij->i", ycc, t)[:, None] * t) / speed**2  # curvature vector, 1/m
+    if min_radius > 0:
+        k_norm = np.linalg.norm(kappa, axis=1, keepdims=True)
+        kappa = kappa * np.minimum(1.0, (1.0 / min_radius) / np.maximum(k_norm, 1e-12))
+    ddy = L**2 * kappa
     return L, v[:, :3], dy, ddy, (None if extra is None else v[:, 3:])
 
 
@@ -109,7 +118,7 @@ class ArcLengthDMP:
 
     def fit(self, points: np.ndarray) -> "ArcLengthDMP":
         """Learn from demonstrated points (N >= 2, 3) in path order (world m)."""
-        L, y, dy, ddy, _ = arc_length_grid(points, self.config.n_steps)
+        L, y, dy, ddy, _ = arc_length_grid(points, self.config.n_steps, min_radius=self.config.min_radius)
         return self.fit_grid(L, y, dy, ddy)
 
     def _check_fitted(self) -> None:

@@ -145,7 +145,7 @@ class PoseDMP:
         # orientation as rotation vectors relative to the first sample, splined with the
         # positions over the same chord parameter and read at the same arc-length grid points
         rel = Q.quat_to_rotvec(Q.mul(qn, Q.conj(qn[0])))
-        L, y, dy, ddy, r = arc_length_grid(p, n, self.min_length, extra=rel)
+        L, y, dy, ddy, r = arc_length_grid(p, n, self.min_length, extra=rel, min_radius=self.config.min_radius)
         self.position.fit_grid(L, y, dy, ddy)
         qg = Q.mul(Q.quat_from_rotvec(r), qn[0])
         self.orientation.fit_grid(qg, float(np.sum(Q.distance(qg[:-1], qg[1:]))))

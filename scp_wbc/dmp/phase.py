@@ -33,7 +33,9 @@ class DMPConfig:
     critical damping). alpha_x: phase decay (x(1) = exp(-alpha_x)). n_basis: RBFs of F(x).
     ridge: relative ridge of the least-squares fit. n_steps: grid steps per unit of sigma.
     max_phase: largest sigma a rollout may reach (beyond sigma = 1 the system converges to g);
-    requests beyond it are held at max_phase and reported (``saturated``).
+    requests beyond it are held at max_phase and reported (``saturated``). min_radius: smallest
+    turning radius (m) learned from a path; sharper turns, and reversals (cusps), are learned
+    rounded to it (0: learn the curvature as it is).
     """
 
     alpha_z: float = 25.0
@@ -43,6 +45,7 @@ class DMPConfig:
     ridge: float = 1e-8
     n_steps: int = 64
     max_phase: float = 2.0
+    min_radius: float = 0.01
 
     @property
     def beta(self) -> float:
@@ -56,6 +59,7 @@ class DMPConfig:
         if not 2 <= self.n_basis <= 500:
             raise ConfigError(f"{source}: key 'n_basis': expected an integer in [2, 500], got {self.n_basis}")
         check_range(source, "ridge", self.ridge, 0.0, 1.0)
+        check_range(source, "min_radius", self.min_radius, 0.0, 1.0)
         if not 8 <= self.n_steps <= 100_000:
             raise ConfigError(f"{source}: key 'n_steps': expected an integer in [8, 100000], got {self.n_steps}")
         check_range(source, "max_phase", self.max_phase, 1.0, 100.0)

@@ -62,11 +62,16 @@ class TrialSetup:
     policy: Any = None
     prior: Any = None
     checkpoint: Path | None = None
+    method_options: tuple[str, ...] = ()  # KEY=VALUE overrides of the method's config (scp: SCPConfig)
 
 
 def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | None = None,
-               demos: str | Path | None = None, ee_frame: str | None = None) -> TrialSetup:
+               demos: str | Path | None = None, ee_frame: str | None = None,
+               method_options: list[str] | tuple[str, ...] = ()) -> TrialSetup:
     """Load task, robot, policy (learned methods) and the demonstration prior (SCP).
+
+    ``method_options``: ``KEY=VALUE`` overrides of the method's config (see :func:`method_config`),
+    checked here before anything heavy is loaded.
 
     ``task`` / ``robot``: a name in ``tasks/`` / ``robots/``, a YAML path, or an already loaded
     TaskConfig / RobotModel.
@@ -79,10 +84,12 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
     if method not in METHODS:
         raise UnknownMethodError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
     task_cfg = load_task(task) if isinstance(task, (str, Path)) else task
+    method_config(method, method_options, task_cfg)
     robot_model = load_robot(robot, ee_frame=ee_frame) if isinstance(robot, (str, Path)) else robot
     task_name = task if isinstance(task, (str, Path)) else task_cfg.name
     robot_name = robot if isinstance(robot, (str, Path)) else robot_model.name
-    setup = TrialSetup(task=task_cfg, robot=robot_model, method_name=method)
+    setup = TrialSetup(task=task_cfg, robot=robot_model, method_name=method,
+                       method_options=tuple(method_options))
     if method in LEARNED:
         from scp_wbc.policy.checkpoint import load_policy
 
@@ -101,10 +108,34 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
     return setup
 
 
+def method_config(method: str, options: list[str] | tuple[str, ...], task: Any = None) -> Any:
+    """The method's config: the task's section (``scp:`` in the task file) with ``KEY=VALUE``
+    options applied on top; ``None`` when the method has no config.
+
+    Only ``scp`` has a config (:class:`~scp_wbc.methods.scp.SCPConfig`, e.g.
+    ``free_distance=[0.03,0.06]`` or ``primitive.max_speed=0.3``).
+
+    Raises:
+        ConfigError: options for a method without a config, or an unknown key / bad value.
+    """
+    from scp_wbc.config import ConfigError, apply_overrides
+
+    if method != "scp":
+        if options:
+            raise ConfigError(f"--method-option: method {method!r} takes no options (only scp does)")
+        return None
+    from scp_wbc.methods.scp import SCPConfig
+
+    base = getattr(task, "scp", None)
+    base = base if isinstance(base, SCPConfig) else SCPConfig()
+    return apply_overrides(base, list(options), "--method-option") if options else base
+
+
 def method_kwargs(setup: TrialSetup) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if setup.method_name == "scp":
         kw["prior"] = setup.prior
+        kw["config"] = method_config("scp", setup.method_options, setup.task)
     if setup.method_name == "acp" and setup.policy is not None:
         acp = getattr(getattr(setup.policy, "cfg", None), "acp", None)
         if acp is not None:

@@ -44,6 +44,12 @@ def _add_world_options(p: argparse.ArgumentParser) -> None:
                    help="push on the tool (N, world) for 0.2 s, 1 s after the first contact")
 
 
+def _add_method_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--method-option", action="append", default=[], metavar="KEY=VALUE", dest="method_option",
+                   help="override a field of the method's config, e.g. free_distance=[0.03,0.06] "
+                        "(scp only; see scp_wbc.methods.scp.SCPConfig; repeatable)")
+
+
 def _disturbances(args: argparse.Namespace) -> dict[str, Any]:
     d: dict[str, Any] = {}
     if getattr(args, "surface_offset_mm", 0.0):
@@ -80,6 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="run directory (default runs/<task>-<robot>-<method>-<time>)")
     p.add_argument("--viz", action="store_true", help="live Meshcat view (decimated; never slows the loop)")
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
+    _add_method_options(p)
     _add_world_options(p)
     p.set_defaults(func=_run)
 
@@ -148,7 +155,8 @@ def _run_dir(out: str | None, stem: str) -> Path:
 
 def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: str | None, seed: int,
           time_budget: float | None, latency: Any, out: Path, viz: bool, replay: bool, ee_frame: str | None,
-          disturbances: dict[str, Any]) -> tuple[dict[str, Any], Any, Any]:
+          disturbances: dict[str, Any], method_options: list[str] | None = None
+          ) -> tuple[dict[str, Any], Any, Any]:
     from scp_wbc import __version__
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.episode import load_setup, run_trial
@@ -156,7 +164,8 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     from scp_wbc.eval.metrics import aggregate, trial_metrics
     from scp_wbc.eval.runner import Disturbances, LoopConfig
 
-    setup = load_setup(task, robot, method, checkpoint=checkpoint, demos=demos, ee_frame=ee_frame)
+    setup = load_setup(task, robot, method, checkpoint=checkpoint, demos=demos, ee_frame=ee_frame,
+                       method_options=method_options or ())
     out.mkdir(parents=True, exist_ok=True)
     viewer = None
     if viz or replay:
@@ -172,7 +181,8 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     m = trial_metrics(log)
     summary = aggregate([[m]])
     config = {"checkpoint": str(setup.checkpoint) if setup.checkpoint else None, "time_budget": res.time_budget,
-              "latency": latency, "disturbances": disturbances, "runner": "closed_loop", "rtf": res.rtf,
+              "latency": latency, "disturbances": disturbances, "method_options": list(method_options or []),
+              "runner": "closed_loop", "rtf": res.rtf,
               "ended": res.ended, "timing": res.timing}
     rec = results_record(task, robot, method, summary, seed, config)
     rec["version"] = __version__
@@ -207,7 +217,7 @@ def _run(args: argparse.Namespace) -> int:
         rec, m, res = _play(args.task, args.robot, args.method, checkpoint=args.checkpoint, demos=args.demos,
                             seed=args.seed, time_budget=args.time_budget, latency=args.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=args.ee_frame,
-                            disturbances=_disturbances(args))
+                            disturbances=_disturbances(args), method_options=args.method_option)
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
@@ -257,13 +267,14 @@ def _extend_eval(sub: argparse._SubParsersAction) -> None:
                    help="inference latency in simulated time: 'measured' (default) or seconds")
     p.add_argument("--closed-loop", action="store_true",
                    help="run the expert under the closed-loop runner too (learned methods always are)")
+    _add_method_options(p)
     _add_world_options(p)
     original = p.get_default("func")
     p.epilog = ("Methods: expert (scripted operator), scp, dp, mdp, acp (the learned policy under the "
                 "closed-loop runner; see scp-wbc run).")
 
     def _eval(args: argparse.Namespace) -> int:
-        if args.method in LEARNED or args.closed_loop or _disturbances(args):
+        if args.method in LEARNED or args.closed_loop or _disturbances(args) or args.method_option:
             return _eval_closed_loop(args)
         return original(args)
 
@@ -281,7 +292,8 @@ def _eval_closed_loop(args: argparse.Namespace) -> int:
     spec = EvalSpec(task=args.task, robot=args.robot, method=args.method, groups=args.groups, trials=args.trials,
                     seed=args.seed, checkpoint=args.checkpoint, demos=args.demos, ee_frame=args.ee_frame,
                     time_budget=args.time_budget, latency=args.latency, workers=args.workers,
-                    save_all_logs=bool(args.save_logs), disturbances=_disturbances(args))
+                    save_all_logs=bool(args.save_logs), disturbances=_disturbances(args),
+                    method_options=list(args.method_option))
     from scp_wbc.eval.episode import MissingCheckpointError
 
     try:

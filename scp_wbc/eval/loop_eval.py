@@ -39,6 +39,7 @@ class EvalSpec:
     keep_logs_per_group: int = 2
     save_all_logs: bool = False
     disturbances: dict[str, Any] = field(default_factory=dict)
+    method_options: list[str] = field(default_factory=list)  # KEY=VALUE of the method's config
 
 
 _WORKER: dict[str, Any] = {}
@@ -51,7 +52,7 @@ def _setup(spec: EvalSpec) -> Any:
 
     torch.set_num_threads(1)
     return load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
-                      ee_frame=spec.ee_frame)
+                      ee_frame=spec.ee_frame, method_options=spec.method_options)
 
 
 def _init_worker(spec_dict: dict[str, Any]) -> None:
@@ -127,12 +128,15 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     spec_json = json.loads(json.dumps(asdict(spec), default=float))  # as it reads back from disk
     if spec_path.is_file():
         old = json.loads(spec_path.read_text())
-        keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "disturbances")
+        old.setdefault("method_options", [])  # written before the key existed
+        keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "disturbances",
+                "method_options")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
         if not same:
             raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
                              f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
-                             f"disturbances {old.get('disturbances')}); use another --out")
+                             f"disturbances {old.get('disturbances')}, method options {old.get('method_options')}); "
+                             "use another --out")
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"
     done = _done_trials(lines_path, spec)
@@ -178,7 +182,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     rtf = [r.get("rtf") for r in done.values() if r.get("rtf")]
     config = {"groups": spec.groups, "trials_per_group": spec.trials, "checkpoint": spec.checkpoint,
               "time_budget": spec.time_budget, "latency": spec.latency, "disturbances": spec.disturbances,
-              "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
+              "method_options": list(spec.method_options), "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
     rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))
     return rec

@@ -52,8 +52,13 @@ def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0:
     chord = float(np.sum(np.linalg.norm(np.diff(np.vstack([p0, positions]), axis=0), axis=1)))
     if duration <= dt or chord < cfg.min_length or len(positions) < 2:
         return _hold(times, positions, quats, t0, p0, q0, dt)
+    # the path is learned from the start pose on: a DMP started away from its learned start
+    # closes the gap within the phase, i.e. over the (possibly millimetre-short) arc length
+    # of the waypoints, which is a fast excursion in Cartesian space
+    path_p = np.vstack([p0, positions])
+    path_q = np.vstack([q0, quats])
     try:
-        dmp = PoseDMP(DMPConfig(**cfg.dmp), min_length=cfg.min_length).fit(positions, quats)
+        dmp = PoseDMP(DMPConfig(**cfg.dmp), min_length=cfg.min_length).fit(path_p, path_q)
     except DMPError:
         return _hold(times, positions, quats, t0, p0, q0, dt)
     L = dmp.length
@@ -65,7 +70,8 @@ def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0:
         s, ds, dds = profile.s, profile.ds, profile.dds
         tt = profile.t
     else:
-        tt, s, ds, dds = intent_timing(times, positions, t0, dt, L, s_dot0, blend, cfg.max_speed)
+        tt, s, ds, dds = intent_timing(np.concatenate([[t0], times]), path_p, t0, dt, L, s_dot0, blend,
+                                       cfg.max_speed)
     # never run past the end of the learned path (sigma <= 1)
     end = s >= L
     profile = PathSpeedProfile(tt, np.minimum(s, L), np.where(end, 0.0, ds), np.where(end, 0.0, dds))

@@ -19,16 +19,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. denoiser.type=transformer (repeatable)")
     p.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch intra-op threads (default: torch's, one per core); use 1 when other jobs "
+                        "share the CPU, or every op waits for a descheduled thread")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_train)
 
 
 def _train(args: argparse.Namespace) -> int:
+    import torch
     import torch.distributed as dist
 
     from scp_wbc.policy.config import apply_overrides, preset
     from scp_wbc.policy.train import init_distributed_from_env, train
 
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
     overrides = list(args.override)
     if args.steps is not None:
         overrides.append(f"train.steps={args.steps}")

@@ -8,18 +8,12 @@ algorithm and shrinks images, encoder width and U-Net channels so that it trains
 
 from __future__ import annotations
 
-import copy
-
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-import re
-
-import yaml
-
 from scp_wbc.config import ConfigError, check_range, from_dict, to_dict
+from scp_wbc.config import apply_overrides as _apply
 
-_FLOAT_RE = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 EXTRA_CHANNELS = ("force", "stiffness", "vt_offset")
 #: Width of each extra action channel.
 EXTRA_DIMS = {"force": 1, "stiffness": 1, "vt_offset": 3}
@@ -229,27 +223,7 @@ def apply_overrides(cfg: PolicyConfig, overrides: list[str], source: str = "--ov
     Raises:
         ConfigError: malformed override, unknown key, or a value of the wrong type / range.
     """
-    data = to_dict(copy.deepcopy(cfg))
-    for item in overrides:
-        if "=" not in item:
-            raise ConfigError(f"{source}: expected key=value, got {item!r}")
-        key, raw = item.split("=", 1)
-        try:
-            value = yaml.safe_load(raw)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{source}: cannot parse value of {key!r}: {exc}") from exc
-        if isinstance(value, str) and _FLOAT_RE.fullmatch(value.strip()):
-            value = float(value)  # YAML 1.1 reads "1e-4" as a string
-        node = data
-        parts = key.strip().split(".")
-        for p in parts[:-1]:
-            if not isinstance(node.get(p), dict):
-                raise ConfigError(f"{source}: key '{key}': unknown section {p!r}")
-            node = node[p]
-        if parts[-1] not in node:
-            raise ConfigError(f"{source}: key '{key}': unknown key; expected one of {sorted(node)}")
-        node[parts[-1]] = value
-    return from_dict(PolicyConfig, data, source)
+    return _apply(cfg, overrides, source)
 
 
 def config_diff(a: PolicyConfig, b: PolicyConfig) -> list[str]:

@@ -31,7 +31,7 @@ def test_bench_table_and_help(capsys):
 
 
 @pytest.mark.parametrize("argv", [["bench", "mapping", "--bogus"], ["bench", "nosuch"], ["robots", "--bogus"],
-                                  ["run", "--method", "nosuch"]])
+                                  ["run", "--method", "nosuch"], ["train", "--data", "d", "--out", "o", "--threads", "0"]])
 def test_bad_arguments_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         code = main(argv)

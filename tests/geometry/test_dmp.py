@@ -203,3 +203,25 @@ def test_next_segment_chains_a_stroke():
     # the reference stays on the demonstrated stroke
     dist, _ = cKDTree(stroke(4000, length=47 * 0.015, amp=0.01)[0]).query(ref.position)
     assert dist.max() < 1e-3
+
+
+@pytest.mark.parametrize("noise", [0.0, 5e-4])
+def test_a_reversal_is_learned_as_a_bounded_turn(noise):
+    """Back-and-forth wiping: a stroke that turns back on itself (a cusp of the path)."""
+    rng = np.random.default_rng(1)
+    out = np.linspace(0.0, 0.05, 8)
+    s = np.concatenate([out, out[::-1][1:]])
+    p = np.stack([0.5 + s, np.zeros_like(s), np.full_like(s, 0.15)], axis=1) + rng.normal(scale=noise, size=(len(s), 3))
+    q = np.tile([0.0, 1.0, 0.0, 0.0], (len(s), 1))
+    dmp = PoseDMP().fit(p, q)
+    tr = dmp.plan(PathSpeedProfile.constant(0.1, dmp.length / 0.1))
+    speed = np.linalg.norm(tr.velocity, axis=1)
+    acc = np.linalg.norm(tr.acceleration, axis=1)
+    assert np.all(np.isfinite(tr.accel))
+    # |v| = ds/dt on the learned path, within the rounding of the turn
+    assert speed.max() < 0.15, speed.max()
+    # a turn of radius >= min_radius at 0.1 m/s needs ~1 m/s^2; unbounded curvature would not
+    assert acc.max() < 0.1**2 / DMPConfig().min_radius * 5, acc.max()
+    # it goes out to the far end and comes back
+    assert tr.position[:, 0].max() > 0.5 + 0.04
+    assert abs(tr.position[-1, 0] - p[-1, 0]) < 5e-3

@@ -113,3 +113,30 @@ def test_demo_runs_and_says_what_it_ran(tmp_path, capsys):
         assert "scripted operator" in out
     assert (tmp_path / "demo" / "replay.html").is_file()
     assert "replay: " in out
+
+
+def test_scp_settings_come_from_the_task_file_and_method_options():
+    from scp_wbc.config import ConfigError
+    from scp_wbc.eval.episode import method_config
+    from scp_wbc.sim.task import load_task
+
+    sponge, squeegee = load_task("whiteboard"), load_task("windscreen")
+    assert method_config("scp", [], sponge).free_distance == (0.03, 0.06)  # the task's scp: section
+    assert method_config("scp", [], squeegee).free_distance == (0.008, 0.02)  # SCPConfig's default
+    cfg = method_config("scp", ["free_distance=[0.01,0.05]", "primitive.max_speed=0.3"], sponge)
+    assert cfg.free_distance == (0.01, 0.05) and cfg.primitive.max_speed == 0.3
+    assert sponge.scp.free_distance == (0.03, 0.06)  # the task's own config is left as it was
+    assert method_config("dp", [], sponge) is None
+    with pytest.raises(ConfigError, match="free_distanc"):
+        method_config("scp", ["free_distanc=[0.01,0.05]"], sponge)
+    with pytest.raises(ConfigError, match="takes no options"):
+        method_config("dp", ["free_distance=[0.01,0.05]"], sponge)
+
+
+@pytest.mark.parametrize("option", ["free_distanc=[0.01,0.05]", "free_distance=wide", "novalue"])
+def test_bad_method_option_is_one_line_exit_2(option, tmp_path, capsys):
+    out = tmp_path / "r"
+    rc = main(["run", "--method", "scp", "--method-option", option, "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--method-option" in err[0]
+    assert not out.exists()  # rejected before anything is loaded or written
