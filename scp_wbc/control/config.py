@@ -155,7 +155,9 @@ class EstimatorConfig:
     ``gain`` 1/s (observer bandwidth); ``pinv_damping`` is the damping of the pseudo-inverse of
     J^T (N m); ``force_only`` estimates the 3-D tool force only (point contact) instead of a wrench;
     ``tare_on_contact`` zeroes the residual (joint space) when a contact frame becomes active, like
-    taring a force sensor before touching, which removes the static part of the model error.
+    taring a force sensor before touching, which removes the static part of the model error; after
+    the first tare it re-tares only while the estimated tool force is below ``retare_max_force``
+    N (the tool is in free space).
     """
 
     gain: float = 60.0
@@ -163,9 +165,11 @@ class EstimatorConfig:
     force_only: bool = False
     model_joint_damping: bool = True
     tare_on_contact: bool = True
+    retare_max_force: float = 2.0
 
     def validate(self, source: str) -> None:
         check_range(source, "controller.estimator.gain", self.gain, 1e-3, 1e4)
+        check_range(source, "controller.estimator.retare_max_force", self.retare_max_force, 0.0)
         check_range(source, "controller.estimator.pinv_damping", self.pinv_damping, 0.0)
 
 

@@ -72,6 +72,7 @@ class WholeBodyController:
         self.configure(self.config)
         self._last_tau = robot.gravity(robot.q_home)
         self._was_active = False
+        self._tared = False
         self.fail_next_solve = False  # test hook: the next QP solve is treated as failed
 
     # ----------------------------------------------------------------- configuration
@@ -131,6 +132,7 @@ class WholeBodyController:
         self.force_task.reset()
         self.qp.reset()
         self._was_active = False
+        self._tared = False
         self.state.update(np.asarray(q, float), np.zeros(self.n))
         self._last_tau = self.state.g.copy()
 
@@ -201,7 +203,11 @@ class WholeBodyController:
         ft.set_target(reference.pose, reference.twist, reference.accel)
         in_contact = contact is not None and contact.active
         if in_contact and not self._was_active and c.estimator.tare_on_contact:
-            self.estimator.tare(state)
+            # a contact frame that comes back on while the tool still presses keeps the old tare
+            # (taring then would explain a real contact force away as model error)
+            if not self._tared or np.linalg.norm(self.estimator.wrench[:3]) < c.estimator.retare_max_force:
+                self.estimator.tare(state)
+                self._tared = True
         self._was_active = in_contact
         bias = self._damp_comp * dq
         rows_A, rows_b = [], []

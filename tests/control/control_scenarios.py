@@ -42,11 +42,13 @@ def contact_frame(surface, p_tool, active=True):
 
 
 def press_and_slide(robot_name, task_name, config_edit=None, mismatch=None, noise=0.0, force_ref=10.0,
-                    hold=0.3, settle=1.0, length=0.2, speed=0.1, seed=0):
+                    hold=0.3, settle=1.0, length=0.2, speed=0.1, seed=0, blink=None):
     """Hold 2 cm above the surface (``hold`` s, contact inactive), approach and press with
     ``force_ref`` N (``settle`` s), then slide ``length`` m along the surface's local x at ``speed`` m/s.
-    Returns per-tick arrays over the slide: ground-truth normal force, estimated normal force,
-    alignment error (rad), and the number of fallback ticks over the whole run."""
+    ``blink`` = (t0, t1) s switches the contact frame off over that window while the reference
+    stays on the surface (the tool keeps pressing). Returns per-tick arrays over the slide:
+    ground-truth normal force, estimated normal force, alignment error (rad), and the number of
+    fallback ticks over the whole run."""
     robot, task, plant = make_plant(robot_name, task_name, mismatch, noise, seed)
     s = plant.surface
     x0, y0 = -0.5 * length, 0.0
@@ -67,7 +69,8 @@ def press_and_slide(robot_name, task_name, config_edit=None, mismatch=None, nois
         twist = np.zeros(6)
         twist[:3] = T[:3, 0] * v
         Tp = plant.tool_pose()
-        cf = contact_frame(s, Tp[:3, 3], active=t >= hold)
+        off = blink is not None and blink[0] <= t < blink[1]
+        cf = contact_frame(s, Tp[:3, 3], active=t >= hold and not off)
         tau, status = ctrl.update(plant.q, plant.dq, plant.measured_torque(),
                                   Reference(pose=T, twist=twist, force_normal=force_ref), cf)
         assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= robot.tau_max)

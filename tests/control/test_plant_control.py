@@ -129,3 +129,16 @@ def test_observer_without_tare_is_biased_by_mass_mismatch():
                                         mismatch=PlantMismatch(mass_scale=1.05), length=0.05)
     rms = np.sqrt(np.mean((window_mean(f_est) - window_mean(f_gt)) ** 2))
     assert rms > 1.0
+
+
+def test_contact_frame_switched_back_on_while_pressing_keeps_the_tare():
+    """The contact frame drops out for 30 ms mid-slide while the tool still presses at 10 N: the
+    observer is not re-tared then (it would take the 10 N as model error and read ~0 N)."""
+    t_blink = 0.3 + 1.0 + 0.5
+    f_gt, f_est, _, fallbacks = press_and_slide("iiwa14", "whiteboard", config_edit=_gains,
+                                                mismatch=PlantMismatch(mass_scale=1.05), length=0.1,
+                                                blink=(t_blink, t_blink + 0.03))
+    after = slice(int(0.6 / 1e-3), None)  # from 0.1 s after the blink to the end of the slide
+    assert fallbacks == 0
+    assert np.mean(window_mean(f_gt[after])) > 5.0
+    assert np.sqrt(np.mean((window_mean(f_est[after]) - window_mean(f_gt[after])) ** 2)) < 1.0
