@@ -31,30 +31,35 @@ clean-venv:
 	rm -rf $(VENV)
 
 # ---------------------------------------------------------------------------------------------
-# Committed checkpoints and results (heavy; hours on 2 CPU cores). The values below are the ones
-# the committed files were made with; the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
-TASKS    ?= whiteboard windscreen
-EPISODES ?= 40
-STEPS    ?= 1500
+# Committed checkpoints and results (heavy; hours on 2 CPU cores). Left empty, EPISODES and STEPS
+# take the per-task values the committed files were made with (demonstrations: whiteboard 80,
+# free-form 100, windscreen 40; training steps: 2000, 2000, 1500); the paper's protocol is
+# EPISODES=200 GROUPS=5 TRIALS=20.
+TASKS    ?= whiteboard freeform windscreen
+EPISODES ?=
+STEPS    ?=
 GROUPS   ?= 2
-TRIALS   ?= 2
+TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
 SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
 
 .PHONY: demos checkpoints results
 
 demos: $(STAMP)
-	for t in $(TASKS); do $(SCP) demos --task $$t --robot iiwa14 --episodes $(EPISODES) \
+	for t in $(TASKS); do \
+	  ep=$(EPISODES); [ -n "$$ep" ] || ep=$$(case $$t in whiteboard) echo 80;; freeform) echo 100;; *) echo 40;; esac); \
+	  $(SCP) demos --task $$t --robot iiwa14 --episodes $$ep \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) --out data/$$t-iiwa14.zarr; done
 
 checkpoints: $(STAMP)
 	for t in $(TASKS); do \
-	  $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $(STEPS) --out runs/train/$$t-iiwa14.pt && \
+	  st=$(STEPS); [ -n "$$st" ] || st=$$(case $$t in windscreen) echo 1500;; *) echo 2000;; esac); \
+	  $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$st --threads 1 --out runs/train/$$t-iiwa14.pt && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 
 results: $(STAMP)
 	for t in $(TASKS); do for m in $(METHODS); do \
 	  $(SCP) eval --task $$t --method $$m --groups $(GROUPS) --trials $(TRIALS) --seed 0 --save-logs \
-	    --workers 2 --no-progress --out runs/eval/$$t/$$m; done; done
+	    --closed-loop --workers 2 --no-progress --out runs/eval/$$t/$$m; done; done
 	$(SCP) report --results runs/eval --out results

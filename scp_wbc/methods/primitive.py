@@ -30,7 +30,8 @@ class PrimitiveConfig:
     max_speed: float = 0.4  # m/s
     blend_time: float = 0.15  # s
     min_length: float = 2e-3  # m: shorter paths are held (slerp only)
-    dmp: dict = field(default_factory=lambda: {"alpha_z": 25.0, "alpha_x": 4.0, "n_basis": 15, "n_steps": 100})
+    dmp: dict = field(default_factory=lambda: {"alpha_z": 25.0, "alpha_x": 4.0, "n_basis": 15, "n_steps": 100,
+                                               "min_radius": 0.01})
 
 
 def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0: float,

@@ -72,6 +72,10 @@ def test_unknown_key_names_file_and_key(tmp_path):
     data["episod"] = {}
     with pytest.raises(ConfigError, match=r"x.yaml.*'episod'"):
         task_from_dict(data, "x.yaml")
+    data = _base()
+    data["scp"]["free_distanc"] = [0.01, 0.02]
+    with pytest.raises(ConfigError, match=r"x.yaml.*scp.free_distanc.*unknown key"):
+        task_from_dict(data, "x.yaml")
 
 
 @pytest.mark.parametrize("path,value,pattern", [
