@@ -2,7 +2,13 @@
 
 Tables (markdown, one per task, as the paper's Tables I-III): per method the success rate
 ``mean +- std`` over groups and the AWT over successful trials (``mean +- std`` over groups
-when the per-trial lines are present), plus SAE, peak acceleration and unsafe events.
+when the per-trial lines are present), plus SAE, peak acceleration and unsafe events. Two rows
+are read from the saved run logs (``DIR/logs``, every trial with ``eval --save-logs``): the mean
+normal force in contact, and the position SAE measured from the pressed depth, ``|d + delta|``
+with ``d`` the tool frame's signed distance from the surface and ``delta`` the compression of
+the task's compliant tool at the task's reference force. The plain position SAE ``|d|`` counts
+that compression as error, so a method that presses as demonstrated scores worse on it than one
+that barely touches.
 
 Figures (PNG, matplotlib Agg), as the paper's Figs. 7-8: for each task, the position and
 orientation SAE during contact and the acceleration and curvature profiles of the tool path,
@@ -66,6 +72,38 @@ def _group_stats(d: Path, key: str = "wipe_times") -> tuple[float | None, float 
     return float(np.mean(means)), float(np.std(means))
 
 
+def pressed_depth(task_name: str) -> float | None:
+    """Compression (m) of the task's tool at its reference force, or None if the task cannot be loaded."""
+    try:
+        from scp_wbc.methods.scp import tool_depth
+        from scp_wbc.sim.task import load_task
+
+        task = load_task(task_name)
+    except Exception:  # noqa: BLE001 - a record of a task file that is gone: leave the row empty
+        return None
+    return float(tool_depth(task.tool, float(task.contact.force_ref)))
+
+
+def contact_stats(d: Path, depth: float | None) -> tuple[float | None, float | None]:
+    """(mean normal force N, mean position SAE from the pressed depth mm) in contact over all
+    run logs in ``d/logs`` (per-trial means, averaged)."""
+    from scp_wbc.eval.log import RunLog
+
+    forces, errs = [], []
+    for f in sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []:
+        try:
+            log = RunLog.load(f)
+        except Exception:  # noqa: BLE001 - a damaged log is skipped, the table says how many trials
+            continue
+        m = np.asarray(log.in_contact, bool)
+        if not m.any():
+            continue
+        forces.append(float(np.mean(np.asarray(log.force_gt, float)[m])))
+        if depth is not None:
+            errs.append(1e3 * float(np.mean(np.abs(np.asarray(log.surface_distance, float)[m] + depth))))
+    return (float(np.mean(forces)) if forces else None, float(np.mean(errs)) if errs else None)
+
+
 def _pm(mean: Any, std: Any, digits: int = 2) -> str:
     if mean is None:
         return "--"
@@ -87,9 +125,13 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     methods = _sorted_methods(list(rows))
     head = "| | " + " | ".join(f"**{LABELS.get(m, m)}**" if m == "scp" else LABELS.get(m, m) for m in methods) + " |"
     sep = "|---|" + "---|" * len(methods)
-    succ, awt, sp, so, acc, uns, n = [], [], [], [], [], [], []
+    succ, awt, sp, so, acc, uns, n, fc, sd = [], [], [], [], [], [], [], [], []
+    depth = pressed_depth(task.split(" ")[0])
     for m in methods:
         d, r = rows[m]
+        force, sae_depth = contact_stats(d, depth)
+        fc.append(_num(force, 1))
+        sd.append(_num(sae_depth))
         succ.append(_pm(r.get("success_mean"), r.get("success_std")))
         am, asd = _group_stats(d)
         awt.append(_pm(am if am is not None else r.get("awt"), asd))
@@ -102,11 +144,17 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
              "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
              "| SAE pos (mm) $\\downarrow$ | " + " | ".join(sp) + " |",
+             f"| SAE pos from the pressed depth (mm{_depth_note(depth)}) $\\downarrow$ | " + " | ".join(sd) + " |",
              "| SAE ori (deg) $\\downarrow$ | " + " | ".join(so) + " |",
              "| peak acc (m/s$^2$) $\\downarrow$ | " + " | ".join(acc) + " |",
+             "| mean normal force in contact (N) | " + " | ".join(fc) + " |",
              "| unsafe events | " + " | ".join(uns) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)
+
+
+def _depth_note(depth: float | None) -> str:
+    return "" if depth is None else f", $\\delta$ = {1e3 * depth:.1f}"
 
 
 def select_logs(d: Path, per_group: int = 2, groups: int = 5) -> list[Path]:

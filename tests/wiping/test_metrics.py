@@ -108,3 +108,22 @@ def test_run_log_roundtrip_and_shape_check(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(RunLogError):
         RunLog.load(tmp_path / "junk.npz")
+
+
+def test_report_measures_position_sae_from_the_pressed_depth(tmp_path):
+    """Two trials in contact at 10 N: one pressed exactly to the tool's compression at the task's
+    reference force, one only touching. The plain SAE favours the light touch; the SAE from the
+    pressed depth does not."""
+    from scp_wbc.eval.report import contact_stats, pressed_depth
+
+    depth = pressed_depth("whiteboard")
+    assert 0.003 < depth < 0.015  # the sponge's compression at 10 N
+    T = 121
+    contact = np.r_[np.zeros(20, bool), np.ones(T - 20, bool)]
+    for k, (d, f) in enumerate(((-depth, 10.0), (-0.001, 2.0))):
+        make_log(in_contact=contact, surface_distance=np.where(contact, d, 0.03),
+                 force_gt=np.where(contact, f, 0.0)).save(tmp_path / "logs" / f"g0_t{k}.npz")
+    force, sae = contact_stats(tmp_path, depth)
+    assert force == pytest.approx(6.0)
+    assert sae == pytest.approx(0.5 * 1e3 * (depth - 0.001))  # (0 + |depth - 1 mm|) / 2
+    assert contact_stats(tmp_path / "none", depth) == (None, None)
