@@ -7,8 +7,11 @@ Per inference (paper Sections II-A, III):
    closest-point projection when the mapper is not available). Intents farther than
    ``free_distance[1]`` from S are approach / lift-off poses and are kept as predicted;
    between ``free_distance[0]`` and ``free_distance[1]`` height and orientation are blended
-   in smoothly; closer ones lie on S. Intents outside the demonstrated region (the model's
-   ``domain_radius``), where S would extrapolate, are kept as predicted unless
+   in smoothly; closer ones lie on S. Intents near S but outside the demonstrated region (the
+   model's ``domain_radius``), where S would extrapolate (past the edge of a board), are pulled
+   back (``contain``) onto the convex hull of the demonstrated contact points in the surface's
+   (u, v) chart, grown by ``contain_margin``, and mapped there: the tool stays on the surface
+   the demonstrations covered; near-surface intents inside that hull are mapped on S. With ``contain`` off they are kept as predicted unless
    ``constrain_outside``.
 2. Normal (``normal_source``): ``"prior"`` takes the tool axis of the orientation prior of
    eq. (weighted_orientation) at the mapped point (how the demonstrator held the tool against
@@ -64,6 +67,8 @@ class SCPConfig:
     normal_source: Literal["auto", "prior", "surface"] = "auto"
     free_distance: tuple[float, float] = (0.008, 0.02)  # m
     constrain_outside: bool = False  # map intents outside the demonstrated region too
+    contain: bool = True  # pull near-surface intents outside the demonstrated region back into it
+    contain_margin: float = 0.005  # m, how far past the demonstrated points' hull the tool may go
     mapper: dict[str, Any] = field(default_factory=dict)  # SimilarityMapper options
     use_mapper: bool = True
     force_ref: float | None = None  # N; None: from the demonstrations
@@ -260,6 +265,8 @@ class SCPMethod(Method):
             proj = model.project(positions)
             P, N, d = np.asarray(proj.point, float), np.asarray(proj.normal, float), np.asarray(proj.distance, float)
             inside = np.asarray(proj.in_domain, bool)
+        if cfg.contain:
+            P, N, inside = self._contain(positions, P, N, d, inside)
         src = self._normal_source()
         if src == "prior" and not self._tilt:
             # the demonstrations' tool axis at the mapped point (eq. weighted_orientation), i.e.
@@ -294,6 +301,62 @@ class SCPMethod(Method):
         on_surface = 1.0 - w_free
         return {"positions": pos, "quats": qt.make_continuous(q), "normals": N,
                 "contact": on_surface, "distance": d}
+
+    def _contain(self, positions: np.ndarray, P: np.ndarray, N: np.ndarray, d: np.ndarray, inside: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Surface points and normals of the intents near S (``d < free_distance[1]``) outside the
+        demonstrated region, taken as the convex hull of the demonstrated contact points in the
+        (u, v) chart: points outside it are moved to the nearest point of the hull grown by
+        ``contain_margin`` m (continuous at its border), points inside it count as on S. Returns
+        (P, N, inside) updated."""
+        near_s = (d < self.config.free_distance[1]) & np.isfinite(d)
+        if not np.any(near_s):
+            return P, N, inside
+        model = self.surface
+        scale = model.frame.scale
+        hull = self._hull_edges()
+        if hull is None:
+            return P, N, inside
+        a, e, ee, eq = hull  # edge starts (E, 2) m, edge vectors (E, 2), squared lengths (E,), facets
+        x = np.asarray(model.to_uv(positions[near_s]), float) * scale  # (K, 2) m
+        rel = x[:, None, :] - a[None]  # (K, E, 2)
+        tpar = np.clip(np.einsum("ked,ed->ke", rel, e) / ee[None], 0.0, 1.0)
+        foot = a[None] + tpar[..., None] * e[None]
+        dist = np.linalg.norm(x[:, None, :] - foot, axis=2)
+        k = np.argmin(dist, axis=1)
+        rows = np.arange(len(x))
+        nearest, gap = foot[rows, k], dist[rows, k]
+        outside = np.any(x @ eq[:, :2].T + eq[:, 2] > 1e-9, axis=1)  # outward facet normals
+        inside_hull = ~outside | (gap <= self.config.contain_margin)
+        pull = outside & (gap > self.config.contain_margin)
+        idx = np.flatnonzero(near_s)
+        if np.any(pull):
+            m = self.config.contain_margin
+            xc = nearest[pull] + (x[pull] - nearest[pull]) * (m / gap[pull])[:, None]
+            uv_in = xc / scale
+            P, N = P.copy(), N.copy()
+            P[idx[pull]] = np.asarray(model.point(uv_in), float)
+            N[idx[pull]] = np.asarray(model.normal(uv_in), float)
+        inside = inside.copy()
+        inside[idx[inside_hull | pull]] = True
+        return P, N, inside
+
+    def _hull_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """Edges (starts, vectors, squared lengths) and facet equations of the demonstrated points'
+        convex hull in the (u, v) chart, m; None when the points span no area."""
+        if getattr(self, "_hull", None) is None:
+            from scipy.spatial import ConvexHull, QhullError
+
+            pts = np.asarray(self.surface._uv_tree.data, float)
+            try:
+                h = ConvexHull(pts)
+            except (QhullError, ValueError):  # fewer than 3 points, or all on a line
+                self._hull = ()
+                return None
+            v = pts[h.vertices]
+            e = np.roll(v, -1, axis=0) - v
+            self._hull = (v, e, np.maximum(np.sum(e * e, axis=1), 1e-18), np.asarray(h.equations, float))
+        return self._hull or None
 
     def _normal_source(self) -> str:
         src = self.config.normal_source

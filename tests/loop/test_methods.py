@@ -245,3 +245,26 @@ def test_primitive_through_jittery_intents_moves_no_faster_than_max_speed():
         k = min(len(seg), 800)  # the executed part (T_a = 8 intents)
         peak.append(np.linalg.norm(seg.velocities[:k], axis=1).max())
     assert max(peak) < 1.1 * cfg.max_speed, max(peak)
+
+
+def test_scp_keeps_wiping_intents_inside_the_demonstrated_region(plane_prior):
+    """Intents sliding on the plane past the edge of the demonstrated region (y > 0.2 m): SCP
+    holds them on the surface within ``contain_margin`` of the demonstrated points; without
+    containment they would leave the board."""
+    from scp_wbc.methods.scp import SCPConfig
+
+    rs = _state((0.5, 0.1, 0.152))
+    it = _line_intents(z=0.152, start=(0.5, 0.1), speed=0.2)  # y from 0.12 to 0.42 m
+    m = make_method("scp", prior=plane_prior)
+    m.reset(None, rs, 0.0)
+    seg = m.plan(it, rs, 0.05)
+    edge = 0.2 + plane_prior.surface.config.domain_radius  # the demonstrated region's border
+    y = seg.mapped_positions[:, 1]
+    assert y.max() < edge
+    assert np.all(y[it.positions[:, 1] > edge] < 0.2 + m.config.contain_margin + 2e-3)  # pulled in
+    np.testing.assert_allclose(seg.mapped_positions[:, 2], 0.15, atol=1e-3)
+    assert seg.positions[:, 1].max() < edge
+    assert m.reference(1.5).contact_active  # still wiping at the edge, force regulated
+    free = make_method("scp", prior=plane_prior, config=SCPConfig(contain=False))
+    free.reset(None, rs, 0.0)
+    assert free.plan(it, rs, 0.05).mapped_positions[:, 1].max() > 0.4
