@@ -297,7 +297,8 @@ def write_report(dirs: list[Path], out: Path) -> list[Path]:
     md = ["# Results", "",
           "Succ: success rate, mean $\\pm$ std over groups (fixed stain layout per group). AWT: wipes per "
           "stained cell, successful trials only. SAE: surface-alignment error during contact. Figures: mean "
-          "$\\pm$ std over 10 trajectories (2 per group x 5 groups).", ""]
+          "$\\pm$ std over the first 2 trials of each of the first 5 groups (the paper's 10 trajectories; "
+          "fewer when fewer groups were run).", ""]
     records = []
     for task in tasks:
         rows = by_task[task]
