@@ -31,13 +31,12 @@ clean-venv:
 	rm -rf $(VENV)
 
 # ---------------------------------------------------------------------------------------------
-# Committed checkpoints and results (heavy; hours on 2 CPU cores). Left empty, EPISODES and STEPS
-# take the per-task values the committed files were made with (demonstrations: whiteboard 80,
-# free-form 100, windscreen 40; training steps: 2000, 2000, 1500); the paper's protocol is
-# EPISODES=200 GROUPS=5 TRIALS=20.
+# Committed checkpoints and results (heavy; hours on 2 CPU cores). Left empty, EPISODES takes the
+# per-task values the committed files were made with (demonstrations: whiteboard 80, free-form and
+# windscreen 100); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?=
-STEPS    ?=
+STEPS    ?= 2000
 GROUPS   ?= 2
 TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
@@ -47,14 +46,13 @@ SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
 
 demos: $(STAMP)
 	for t in $(TASKS); do \
-	  ep=$(EPISODES); [ -n "$$ep" ] || ep=$$(case $$t in whiteboard) echo 80;; freeform) echo 100;; *) echo 40;; esac); \
+	  ep=$(EPISODES); [ -n "$$ep" ] || ep=$$(case $$t in whiteboard) echo 80;; *) echo 100;; esac); \
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $$ep \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) --out data/$$t-iiwa14.zarr; done
 
 checkpoints: $(STAMP)
 	for t in $(TASKS); do \
-	  st=$(STEPS); [ -n "$$st" ] || st=$$(case $$t in windscreen) echo 1500;; *) echo 2000;; esac); \
-	  $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$st --threads 1 --out runs/train/$$t-iiwa14.pt && \
+	  $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $(STEPS) --threads 1 --out runs/train/$$t-iiwa14.pt && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 
