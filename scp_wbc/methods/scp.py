@@ -11,8 +11,8 @@ Per inference (paper Sections II-A, III):
    model's ``domain_radius``), where S would extrapolate (past the edge of a board), are pulled
    back (``contain``) onto the convex hull of the demonstrated contact points in the surface's
    (u, v) chart, grown by ``contain_margin``, and mapped there: the tool stays on the surface
-   the demonstrations covered; near-surface intents inside that hull are mapped on S. With ``contain`` off they are kept as predicted unless
-   ``constrain_outside``.
+   the demonstrations covered; near-surface intents inside that hull are mapped on S. With
+   ``contain`` off they are kept as predicted unless ``constrain_outside``.
 2. Normal (``normal_source``): ``"prior"`` takes the tool axis of the orientation prior of
    eq. (weighted_orientation) at the mapped point (how the demonstrator held the tool against
    the surface), ``"surface"`` the normal of S(u, v); ``"auto"`` (default) is the prior when
@@ -219,6 +219,7 @@ class SCPMethod(Method):
         self.correction = SurfaceCorrection()
         self._n_reg = 0
         self._prev_map: Any = None
+        self._hull: Any = None  # convex hull of the demonstrated region, built on first use
         if self.config.use_mapper:
             from scp_wbc.mapping import MappingConfig, SimilarityMapper
 
@@ -344,10 +345,10 @@ class SCPMethod(Method):
     def _hull_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """Edges (starts, vectors, squared lengths) and facet equations of the demonstrated points'
         convex hull in the (u, v) chart, m; None when the points span no area."""
-        if getattr(self, "_hull", None) is None:
+        if self._hull is None:
             from scipy.spatial import ConvexHull, QhullError
 
-            pts = np.asarray(self.surface._uv_tree.data, float)
+            pts = self.surface.demo_chart_points
             try:
                 h = ConvexHull(pts)
             except (QhullError, ValueError):  # fewer than 3 points, or all on a line

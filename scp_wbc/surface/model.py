@@ -191,6 +191,11 @@ class SurfaceModel:
         return np.stack([tx, ty, n], axis=-1)
 
     # ---- domain --------------------------------------------------------------------------------
+    @property
+    def demo_chart_points(self) -> np.ndarray:
+        """(M, 2) demonstrated contact points in the tangent chart, m ((u, v) times the chart scale)."""
+        return np.asarray(self._uv_tree.data, float)
+
     def domain_distance(self, uv: np.ndarray) -> np.ndarray:
         """Tangent-plane distance (m) from (u, v) to the nearest demonstration point."""
         uv = np.asarray(uv, float)
