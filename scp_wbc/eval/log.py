@@ -44,6 +44,8 @@ class RunLog:
             footprint passed over it in contact while it was still stained (until removed).
         events: unsafe events ``[{kind, time, detail}]``.
         meta: task, robot, method, seed, n_cells, time_budget, clean_time, ...
+        ref_pos: (T, 3) reference tool position sent to the controller, world, m (closed-loop
+            runs; None where the runner did not record it).
     """
 
     time: np.ndarray
@@ -63,6 +65,7 @@ class RunLog:
     cell_wipes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
     events: list[dict[str, Any]] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
+    ref_pos: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         T = len(np.asarray(self.time))
@@ -71,6 +74,10 @@ class RunLog:
             if a.shape[:1] != (T,):
                 raise RunLogError(f"RunLog.{name}: expected {T} samples, got shape {a.shape}")
             setattr(self, name, a)
+        if self.ref_pos is not None:
+            self.ref_pos = np.asarray(self.ref_pos, float)
+            if self.ref_pos.shape != (T, 3):
+                raise RunLogError(f"RunLog.ref_pos: expected shape ({T}, 3), got {self.ref_pos.shape}")
         self.cell_wipes = np.asarray(self.cell_wipes, np.int32).reshape(-1)
 
     @property
@@ -83,6 +90,8 @@ class RunLog:
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: np.asarray(getattr(self, name)) for name in SERIES}
         arrays["cell_wipes"] = self.cell_wipes
+        if self.ref_pos is not None:
+            arrays["ref_pos"] = self.ref_pos
         arrays["_json"] = np.array(json.dumps({"events": self.events, "meta": self.meta}, default=json_default))
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, **arrays)
@@ -98,6 +107,8 @@ class RunLog:
                 extra = json.loads(str(z["_json"]))
                 kw = {name: z[name] for name in SERIES}
                 kw["cell_wipes"] = z["cell_wipes"]
+                if "ref_pos" in z.files:
+                    kw["ref_pos"] = z["ref_pos"]
         except (OSError, KeyError, ValueError) as exc:
             raise RunLogError(f"{path}: not a run log ({exc})") from exc
         return cls(**kw, events=extra["events"], meta=extra["meta"])

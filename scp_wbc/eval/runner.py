@@ -226,7 +226,8 @@ def to_run_log(result: "EpisodeResult", extra_meta: dict[str, Any] | None = None
                   stains_remaining=np.asarray(lg.stains_remaining, np.int64).reshape(n),
                   surface_distance=arr(lg.surface_distance, (n,)), ori_error=arr(lg.ori_error, (n,)),
                   cell_wipes=np.asarray(st.wipe_count)[np.asarray(st.initial, bool)],
-                  events=list(result.unsafe_events), meta=meta)
+                  events=list(result.unsafe_events), meta=meta,
+                  ref_pos=arr(lg.ref_pos, (n, 3)) if len(lg.ref_pos) == n else None)
 
 
 def displaced_task(task: Any, dist: Disturbances) -> Any:

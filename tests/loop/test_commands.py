@@ -43,6 +43,8 @@ def test_run_expert_writes_record_log_and_replay(tmp_path, capsys):
     assert recs[0]["method"] == "expert" and recs[0]["trials"] == 1
     log = RunLog.load(out / "log.npz")
     assert log.time[-1] == pytest.approx(1.5, abs=0.02)
+    assert log.ref_pos.shape == (len(log.time), 3)  # the reference the controller was sent
+    assert np.all(np.linalg.norm(log.ref_pos - log.tool_pos, axis=1) < 0.05)
     html = (out / "replay.html").read_text()
     assert len(html) > 10_000 and "meshcat" in html.lower()
     assert str(out) in capsys.readouterr().out
