@@ -12,7 +12,10 @@ define an arc-length phase and raises :class:`DMPError`.
 Start from the current state. ``plan(start, profile)`` starts the position system at
 ``y0 = p``, ``dy0 = L v / ds(0)`` and the orientation at ``q0 = q``, ``eta0 = L omega / ds(0)``,
 so with a profile whose ``ds(0)`` equals the current path speed ``|v|`` the reference's velocity
-and angular velocity at t = 0 equal the start state's (exactly for ``v``; for ``omega`` too).
+at t = 0 equals the start state's. The angular velocity is not tied to the path speed: eta0
+uses ``max(ds(0), mean path speed)`` instead of ``ds(0)``, so that a segment that starts slowly
+and speeds up does not multiply the start's angular velocity by its rising phase rate; at
+t = 0 the reference turns at ``omega ds(0) / max(ds(0), mean)``, at most ``omega``.
 With ``ds(0) = 0`` (start at rest) the learned start slopes are used, and v = omega = 0.
 
 Segment hand-over (paper Fig. 3). A segment is planned over the whole intent horizon but
@@ -167,7 +170,11 @@ class PoseDMP:
             q0 = Q.normalize(start.quat)
             if ds0 > 1e-9:
                 dy0 = L * np.asarray(start.velocity, float) / ds0
-                eta0 = L * np.asarray(start.angular_velocity, float) / ds0
+                # omega is not tied to the path speed: measured at a slow start, eta0 would be
+                # multiplied by the faster phase rate later on (a spin-up); it is measured at
+                # the mean path speed instead when that is faster
+                ds_mean = float(profile.s[-1]) / max(float(profile.t[-1] - profile.t[0]), 1e-9)
+                eta0 = L * np.asarray(start.angular_velocity, float) / max(ds0, ds_mean)
         sigma_max = float(profile.s[-1]) / L
         ppath = self.position.rollout_phase(sigma_max, y0, dy0)
         qpath = self.orientation.rollout_phase(sigma_max, q0, eta0)

@@ -225,3 +225,16 @@ def test_a_reversal_is_learned_as_a_bounded_turn(noise):
     # it goes out to the far end and comes back
     assert tr.position[:, 0].max() > 0.5 + 0.04
     assert abs(tr.position[-1, 0] - p[-1, 0]) < 5e-3
+
+
+def test_start_angular_velocity_is_not_amplified_when_the_path_speeds_up():
+    """A segment starting at 5 mm/s while the tool turns at 1 rad/s, then speeding up to 0.1 m/s:
+    the reference must not turn 20 times faster once the phase rate has risen."""
+    p, q = stroke(16, length=0.1)
+    dmp = PoseDMP().fit(p, q)
+    d = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+    start = PoseState(p[0], q[0], 0.005 * d, np.array([0.0, 0.0, 1.0]))
+    tr = dmp.plan(PathSpeedProfile.constant(0.1, dmp.length / 0.1, start_speed=0.005, blend_time=0.2), start)
+    omega = np.linalg.norm(tr.angular_velocity, axis=1)
+    assert np.all(np.isfinite(omega))
+    assert omega.max() < 1.5, omega.max()
