@@ -62,7 +62,7 @@ class TrialSetup:
     policy: Any = None
     prior: Any = None
     checkpoint: Path | None = None
-    method_options: tuple[str, ...] = ()  # KEY=VALUE overrides of the method's config (scp: SCPConfig)
+    method_config: Any = None  # the method's config (scp: SCPConfig), see :func:`method_config`
 
 
 def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | None = None,
@@ -84,12 +84,12 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
     if method not in METHODS:
         raise UnknownMethodError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
     task_cfg = load_task(task) if isinstance(task, (str, Path)) else task
-    method_config(method, method_options, task_cfg)
+    config = method_config(method, method_options, task_cfg)
     robot_model = load_robot(robot, ee_frame=ee_frame) if isinstance(robot, (str, Path)) else robot
     task_name = task if isinstance(task, (str, Path)) else task_cfg.name
     robot_name = robot if isinstance(robot, (str, Path)) else robot_model.name
     setup = TrialSetup(task=task_cfg, robot=robot_model, method_name=method,
-                       method_options=tuple(method_options))
+                       method_config=config)
     if method in LEARNED:
         from scp_wbc.policy.checkpoint import load_policy
 
@@ -135,7 +135,8 @@ def method_kwargs(setup: TrialSetup) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if setup.method_name == "scp":
         kw["prior"] = setup.prior
-        kw["config"] = method_config("scp", setup.method_options, setup.task)
+        cfg = setup.method_config
+        kw["config"] = cfg if cfg is not None else method_config("scp", (), setup.task)
     if setup.method_name == "acp" and setup.policy is not None:
         acp = getattr(getattr(setup.policy, "cfg", None), "acp", None)
         if acp is not None:
