@@ -35,6 +35,8 @@ class FrameTaskConfig:
     ``frame: surface`` expresses the error in the contact frame (t1, t2, n): ``weight_tangential``
     applies to t1/t2, ``weight_normal`` to n; with ``frame: world`` they apply to world x/y and z.
     ``mask`` (6 booleans, [x y z rx ry rz] in the chosen frame) switches single rows off.
+    ``max_linear_speed`` (m/s) and ``max_angular_speed`` (rad/s) bound the tool velocity the task
+    asks for, ``v_ref - (kp / kd) e``, per block; ``null`` leaves it unbounded.
     """
 
     active: bool = True
@@ -47,11 +49,17 @@ class FrameTaskConfig:
     kp_orientation: float = 2500.0
     kd_orientation: float | None = None
     mask: list[bool] = field(default_factory=lambda: [True] * 6)
+    max_linear_speed: float | None = 1.0
+    max_angular_speed: float | None = 2.0
 
     def validate(self, source: str) -> None:
         _check_gains(source, "controller.frame", self,
                      ("weight_tangential", "weight_normal", "weight_orientation", "kp_position",
                       "kd_position", "kp_orientation", "kd_orientation"))
+        for name in ("max_linear_speed", "max_angular_speed"):
+            value = getattr(self, name)
+            if value is not None and not value > 0.0:
+                raise ConfigError(f"{source}: key 'controller.frame.{name}': expected > 0 or null, got {value}")
         if len(self.mask) != 6:
             raise ConfigError(f"{source}: key 'controller.frame.mask': expected 6 booleans, got {len(self.mask)}")
 

@@ -84,6 +84,7 @@ class WholeBodyController:
         self.frame_task.frame = f.frame
         self.frame_task.set_gains(f.weight_tangential, f.weight_normal, f.weight_orientation, f.kp_position,
                                   f.kd_position, f.kp_orientation, f.kd_orientation, f.mask)
+        self.frame_task.set_speed_limits(f.max_linear_speed, f.max_angular_speed)
         self.frame_task.normal_damping = c.force.normal_damping
         self.alignment_task.set_gains(c.normal_alignment.weight, c.normal_alignment.kp, c.normal_alignment.kd)
         fc = c.force

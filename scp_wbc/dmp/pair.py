@@ -154,11 +154,17 @@ class PoseDMP:
         self.orientation.fit_grid(qg, float(np.sum(Q.distance(qg[:-1], qg[1:]))))
         return self
 
-    def plan(self, profile: PathSpeedProfile, start: PoseState | None = None) -> PoseTrajectory:
+    def plan(self, profile: PathSpeedProfile, start: PoseState | None = None,
+             max_angular_speed: float | None = None, max_path_accel: float = 1.0) -> PoseTrajectory:
         """Roll out both systems on one phase and sample them with ``profile`` (s in m along the path).
 
         ``start``: the robot's current state (default: the demonstration's first pose at rest or
         at the profile's start speed along the learned tangent).
+        ``max_angular_speed`` (rad/s): where the orientation turns fast per metre of path
+        (``|domega/ds|`` large, e.g. a turn over a millimetre of travel), the path speed is
+        lowered so that ``|omega| <= max_angular_speed``, with path accelerations of at most
+        ``max_path_accel`` m/s^2 towards the lowered speed (:meth:`PathSpeedProfile.limited`).
+        Position and orientation stay in correspondence; the limited plan covers less path.
         """
         if self.position.weights is None:
             raise DMPError("PoseDMP: fit() must be called before plan()")
@@ -176,8 +182,15 @@ class PoseDMP:
                 ds_mean = float(profile.s[-1]) / max(float(profile.t[-1] - profile.t[0]), 1e-9)
                 eta0 = L * np.asarray(start.angular_velocity, float) / max(ds0, ds_mean)
         sigma_max = float(profile.s[-1]) / L
-        ppath = self.position.rollout_phase(sigma_max, y0, dy0)
         qpath = self.orientation.rollout_phase(sigma_max, q0, eta0)
+        if max_angular_speed is not None:
+            # omega = eta dsigma/dt = (|eta| / L) ds/dt along the grid
+            rate = np.linalg.norm(qpath.dy, axis=1) / L
+            rate = np.maximum(rate, np.concatenate([rate[1:], rate[-1:]]))  # eta is linear in between
+            v_cap = max_angular_speed / np.maximum(rate, 1e-12)
+            profile = profile.limited(v_cap, L * float(qpath.sigma[1] - qpath.sigma[0]), max_path_accel)
+            sigma_max = float(profile.s[-1]) / L
+        ppath = self.position.rollout_phase(sigma_max, y0, dy0)
         pos, vel, acc = sample_in_time(ppath, profile)
         quat, omega, alpha = sample_quat_in_time(qpath, profile.s / L, profile.ds / L, profile.dds / L)
         return PoseTrajectory(profile.t.copy(), pos, quat, vel, omega, acc, alpha,

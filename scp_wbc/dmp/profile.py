@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,44 @@ class PathSpeedProfile:
         s = s0 + v0 * t + (speed - v0) * iphi
         dds = (speed - v0) * dphi
         return cls(t, s, ds, dds)
+
+    def limited(self, v_cap: np.ndarray, h: float, max_accel: float) -> "PathSpeedProfile":
+        """The same timing law with the path speed kept under a speed limit that varies along the path.
+
+        ``v_cap[j]`` (>= 0) is the largest allowed speed at ``s = j h`` (linear between
+        grid points, the last value beyond). The limit is first made reachable with path
+        accelerations of at most ``max_accel`` (a backward and a forward pass over the grid), then
+        the speed is ``min(ds(t), limit(s(t)))``, integrated from ``s[0]``; unlimited samples keep
+        their ``dds``. The profile keeps its times, so a limited one ends earlier on the path.
+        """
+        if h <= 0 or max_accel <= 0:
+            raise DMPError(f"speed limit: need grid step > 0 and max_accel > 0 (got {h}, {max_accel})")
+        v = np.maximum(np.asarray(v_cap, float), 0.0).copy()
+        two_ah = 2.0 * max_accel * h
+        for j in range(len(v) - 2, -1, -1):
+            v[j] = min(v[j], math.sqrt(v[j + 1] ** 2 + two_ah))
+        for j in range(1, len(v)):
+            v[j] = min(v[j], math.sqrt(v[j - 1] ** 2 + two_ah))
+        n = len(self.t)
+        ds_in, t = self.ds, self.t
+        s = np.empty(n)
+        ds = np.empty(n)
+        cur = float(self.s[0])
+        last = len(v) - 1
+        vl = v.tolist()
+        for i in range(n):
+            x = max(cur, 0.0) / h
+            j = int(x)
+            lim = vl[last] if j >= last else vl[j] + (x - j) * (vl[j + 1] - vl[j])
+            d = min(float(ds_in[i]), lim)
+            s[i], ds[i] = cur, d
+            if i + 1 < n:
+                cur += d * float(t[i + 1] - t[i])
+        capped = ds < ds_in - 1e-12
+        if not capped.any():
+            return PathSpeedProfile(t.copy(), self.s.copy(), self.ds.copy(), self.dds.copy())
+        dds = np.where(capped, np.gradient(ds, t) if n > 1 else 0.0, self.dds)
+        return PathSpeedProfile(t.copy(), s, ds, dds)
 
     def scaled(self, factor: float) -> "PathSpeedProfile":
         """The same path sampled ``factor`` times faster (time axis divided by ``factor``)."""

@@ -9,7 +9,9 @@ interpolation of their cumulative chord length against time, so touch-downs, pau
 changes keep their timing), blended from the current path speed over ``blend_time`` s and
 capped at ``max_speed``; ``timing: constant`` traverses the path at the mean speed instead. A
 path too short for an arc-length phase (the policy asks to stay) gives a hold-and-rotate
-segment by slerp instead.
+segment by slerp instead. Both kinds turn at most ``max_angular_speed``: the DMP segment by
+lowering the path speed where the orientation turns fast per metre of path
+(:meth:`scp_wbc.dmp.PoseDMP.plan`), the hold by stretching the waypoints' times.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ class PrimitiveConfig:
     max_speed: float = 0.4  # m/s
     blend_time: float = 0.15  # s
     min_length: float = 2e-3  # m: shorter paths are held (slerp only)
+    max_angular_speed: float | None = 1.5  # rad/s; None: the waypoints' rate, however fast
+    max_path_accel: float = 1.0  # m/s^2: deceleration towards a lowered path speed
     dmp: dict = field(default_factory=lambda: {"alpha_z": 25.0, "alpha_x": 4.0, "n_basis": 15, "n_steps": 100,
                                                "min_radius": 0.01})
 
@@ -52,7 +56,7 @@ def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0:
     duration = float(times[-1] - t0)
     chord = float(np.sum(np.linalg.norm(np.diff(np.vstack([p0, positions]), axis=0), axis=1)))
     if duration <= dt or chord < cfg.min_length or len(positions) < 2:
-        return _hold(times, positions, quats, t0, p0, q0, dt)
+        return _hold(times, positions, quats, t0, p0, q0, dt, cfg.max_angular_speed)
     # the path is learned from the start pose on: a DMP started away from its learned start
     # closes the gap within the phase, i.e. over the (possibly millimetre-short) arc length
     # of the waypoints, which is a fast excursion in Cartesian space
@@ -61,7 +65,7 @@ def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0:
     try:
         dmp = PoseDMP(DMPConfig(**cfg.dmp), min_length=cfg.min_length).fit(path_p, path_q)
     except DMPError:
-        return _hold(times, positions, quats, t0, p0, q0, dt)
+        return _hold(times, positions, quats, t0, p0, q0, dt, cfg.max_angular_speed)
     L = dmp.length
     s_dot0 = min(float(np.linalg.norm(v0)), cfg.max_speed)
     blend = min(cfg.blend_time, duration / 2)
@@ -76,7 +80,7 @@ def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0:
     # never run past the end of the learned path (sigma <= 1)
     end = s >= L
     profile = PathSpeedProfile(tt, np.minimum(s, L), np.where(end, 0.0, ds), np.where(end, 0.0, dds))
-    traj = dmp.plan(profile, PoseState(p0, q0, v0, w0))
+    traj = dmp.plan(profile, PoseState(p0, q0, v0, w0), cfg.max_angular_speed, cfg.max_path_accel)
     seg = Segment(t0=float(t0), dt=dt, positions=traj.position, quats=traj.quat, velocities=traj.velocity,
                   omegas=traj.angular_velocity, accels=traj.acceleration, alphas=traj.angular_acceleration)
     seg.info["dmp_length"] = L
@@ -114,10 +118,14 @@ def intent_timing(times: np.ndarray, positions: np.ndarray, t0: float, dt: float
     return t, s, ds, dds
 
 
-def _hold(times, positions, quats, t0, p0, q0, dt) -> Segment:
-    """Stay at ``p0`` while turning to the waypoints' orientations (slerp)."""
+def _hold(times, positions, quats, t0, p0, q0, dt, max_angular_speed: float | None = None) -> Segment:
+    """Stay at ``p0`` while turning to the waypoints' orientations (slerp), each turn taking at
+    least ``angle / max_angular_speed`` s (later waypoints are delayed accordingly)."""
     tt = np.concatenate([[t0], times[times > t0 + dt]]) if np.any(times > t0 + dt) else np.array([t0, t0 + 0.1])
-    qq = np.concatenate([q0[None], quats[-(len(tt) - 1):]])
+    qq = qt.make_continuous(np.concatenate([q0[None], quats[-(len(tt) - 1):]]), reference=q0)
+    if max_angular_speed is not None and len(tt) > 1:
+        need = qt.distance(qq[:-1], qq[1:]) / max_angular_speed
+        tt = t0 + np.concatenate([[0.0], np.cumsum(np.maximum(np.diff(tt), need))])
     pp = np.repeat(p0[None], len(tt), axis=0)
     seg = interpolate_waypoints(tt, pp, qq, t0, dt)
     seg.info["hold"] = True

@@ -142,3 +142,39 @@ def test_contact_frame_switched_back_on_while_pressing_keeps_the_tare():
     assert fallbacks == 0
     assert np.mean(window_mean(f_gt[after])) > 5.0
     assert np.sqrt(np.mean((window_mean(f_est[after]) - window_mean(f_gt[after])) ** 2)) < 1.0
+
+
+@pytest.mark.parametrize("bounded", (True, False))
+def test_a_reference_that_jumps_is_chased_at_the_bounded_speed(bounded):
+    """The reference turns 1 rad about the tool axis and moves 10 cm in one tick. With the frame
+    task's speed bound (2 rad/s, 1 m/s) the tool follows at those speeds and no joint reaches its
+    velocity limit; without it the wrist runs into the limit. Both end at the target."""
+    robot, task, plant = make_plant("iiwa14", "whiteboard")
+    cfg = _only(task.controller, "frame")
+    cfg.frame.kp_orientation = 2500.0
+    if not bounded:
+        cfg.frame.max_linear_speed = cfg.frame.max_angular_speed = None
+    T0 = surface_pose(plant.surface, 0.0, 0.0, 0.12)
+    q0 = start_at(robot, plant, T0)
+    ctrl = WholeBodyController(robot, cfg)
+    ctrl.reset(q0)
+    target = T0.copy()
+    target[:3, :3] = pin.exp3(np.array([0.0, 0.0, 1.0])) @ T0[:3, :3]
+    target[:3, 3] += [0.0, 0.10, 0.0]
+    w_peak = v_peak = dq_ratio = 0.0
+    for _ in range(2500):
+        tau, st = ctrl.update(plant.q, plant.dq, plant.measured_torque(), Reference(pose=target))
+        assert not st.fallback
+        plant.step(tau)
+        ctrl.state.update(plant.q, plant.dq)
+        w_peak = max(w_peak, float(np.linalg.norm(ctrl.state.twist[3:])))
+        v_peak = max(v_peak, float(np.linalg.norm(ctrl.state.twist[:3])))
+        dq_ratio = max(dq_ratio, float(np.max(np.abs(plant.dq) / robot.v_max)))
+    Tp = plant.tool_pose()
+    assert np.linalg.norm(Tp[:3, 3] - target[:3, 3]) < 1e-3
+    assert np.degrees(np.linalg.norm(pin.log3(Tp[:3, :3] @ target[:3, :3].T))) < 0.5
+    if bounded:
+        assert w_peak < 2.0 * 1.1 and v_peak < 1.0 * 1.1, (w_peak, v_peak)
+        assert dq_ratio < 0.9, dq_ratio
+    else:
+        assert dq_ratio > 0.9, dq_ratio

@@ -268,3 +268,48 @@ def test_scp_keeps_wiping_intents_inside_the_demonstrated_region(plane_prior):
     free = make_method("scp", prior=plane_prior, config=SCPConfig(contain=False))
     free.reset(None, rs, 0.0)
     assert free.plan(it, rs, 0.05).mapped_positions[:, 1].max() > 0.4
+
+
+def test_primitive_turning_over_a_short_path_turns_no_faster_than_max_angular_speed():
+    """Intents that creep 5 mm while turning 0.5 rad about the normal, mostly in their first
+    millimetre: on the arc-length phase that is a spin at several rad/s, which the wrist cannot
+    follow. The segment slows its path speed there and turns at most ``max_angular_speed``;
+    without the limit it turns > 4 rad/s."""
+    from scp_wbc import quaternion as qt
+    from scp_wbc.methods.primitive import PrimitiveConfig, dmp_segment
+
+    times = 0.1 * np.arange(1, 17)
+    x = np.concatenate([[0.0, 1e-3], np.linspace(1.3e-3, 5e-3, 14)])
+    pos = np.array([0.6, 0.0, 0.15]) + np.outer(x, [1.0, 0.0, 0.0])
+    yaw = np.concatenate([[0.0, 0.45], np.linspace(0.46, 0.5, 14)])
+    quats = np.array([qt.mul(qt.quat_from_rotvec(np.array([0.0, 0.0, a])), Q_DOWN) for a in yaw])
+    start = (np.array([0.6, 0.0, 0.15]), Q_DOWN, np.array([0.03, 0.0, 0.0]), np.zeros(3))
+    peaks = {}
+    for cap in (None, 1.5):
+        seg = dmp_segment(times, pos, quats, 0.0, start, DT, PrimitiveConfig(max_angular_speed=cap))
+        assert np.all(np.isfinite(seg.omegas))
+        peaks[cap] = float(np.linalg.norm(seg.omegas, axis=1).max())
+        if cap is not None:
+            # still turning towards the intents, and still on the path
+            assert qt.distance(seg.quats[0], seg.quats[-1]) > 0.3
+            assert np.linalg.norm(seg.positions - pos[0], axis=1).max() < 0.01
+    assert peaks[None] > 4.0, peaks
+    assert peaks[1.5] < 1.5 * 1.1, peaks
+
+
+def test_primitive_hold_turns_no_faster_than_max_angular_speed():
+    """A hold (the intents stay put) that turns 1 rad within the first 0.1 s: its waypoint times
+    are stretched so the slerp turns at ``max_angular_speed``."""
+    from scp_wbc import quaternion as qt
+    from scp_wbc.methods.primitive import PrimitiveConfig, dmp_segment
+
+    times = 0.1 * np.arange(1, 17)
+    p = np.array([0.6, 0.0, 0.15])
+    turned = qt.mul(qt.quat_from_rotvec(np.array([0.0, 0.0, 1.0])), Q_DOWN)
+    quats = np.tile(turned, (16, 1))
+    seg = dmp_segment(times, np.tile(p, (16, 1)), quats, 0.0, (p, Q_DOWN, np.zeros(3), np.zeros(3)), DT,
+                      PrimitiveConfig(max_angular_speed=1.5))
+    assert seg.info.get("hold")
+    w = np.linalg.norm(seg.omegas, axis=1)
+    assert w.max() < 1.5 + 1e-6
+    assert qt.distance(seg.quats[-1], turned) < 1e-6  # it still gets there (in 0.67 s, not 0.1 s)

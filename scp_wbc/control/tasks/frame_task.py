@@ -22,6 +22,12 @@ class FrameTask(Task):
     with per-row weights W = sqrt([w_t, w_t, w_n, w_o, w_o, w_o]) times the mask. When
     ``normal_free`` is set (force control), the normal row's target becomes pure damping
     ``-normal_damping * v_n`` and the surface frame is used for the position rows whatever ``frame`` says.
+
+    Speed bound: the target is ``a_ref + Kd (v_des - v)`` with the desired velocity
+    ``v_des = v_ref - (Kp / Kd) e`` (the same law). Where ``|v_des|`` of the linear (angular) block
+    exceeds ``max_linear_speed`` m/s (``max_angular_speed`` rad/s), that block of ``v_des`` and
+    of ``a_ref`` is scaled down to it, so a reference that jumps or spins faster than the arm can
+    follow is chased at a bounded speed instead of driving the joints into their velocity limits.
     """
 
     name = "frame"
@@ -40,6 +46,9 @@ class FrameTask(Task):
         self.normal_free = False
         self.normal_damping = 30.0
         self.last_error = np.zeros(6)
+        self.max_linear_speed: float | None = None
+        self.max_angular_speed: float | None = None
+        self.saturated = False  # the last objective had its desired velocity scaled down
         self._R6 = np.zeros((6, 6))
 
     def set_gains(self, weight_tangential: float, weight_normal: float, weight_orientation: float,
@@ -99,7 +108,7 @@ class FrameTask(Task):
         e, _ = self._world_error(state)
         self.last_error = e
         F = self._frame()
-        target = self.accel_ref + self.kd * (self.twist_ref - state.twist) - self.kp * e - state.dJdq
+        target = self._target(e, state)
         w = self.weights
         if F is None:
             return state.J * w[:, None], target * w
@@ -114,6 +123,31 @@ class FrameTask(Task):
         A *= w[:, None]
         target *= w
         return A, target
+
+    def set_speed_limits(self, linear: float | None, angular: float | None) -> None:
+        """Bound on the desired tool speed: linear (m/s) and angular (rad/s); None: unbounded."""
+        self.max_linear_speed = None if linear is None else float(linear)
+        self.max_angular_speed = None if angular is None else float(angular)
+
+    def _target(self, e: np.ndarray, state: RobotState) -> np.ndarray:
+        """World tool-acceleration target minus ``dJ dq`` (see the speed bound in the class doc).
+
+        A block with ``kd = 0`` (pure stiffness) has no desired velocity and is not bounded.
+        """
+        kp, kd = self.kp, self.kd
+        target = self.accel_ref + kd * (self.twist_ref - state.twist) - kp * e - state.dJdq
+        self.saturated = False
+        for sl, vmax in ((slice(0, 3), self.max_linear_speed), (slice(3, 6), self.max_angular_speed)):
+            if vmax is None or kd[sl.start] <= 0.0:
+                continue
+            v_des = self.twist_ref[sl] - (kp[sl] / kd[sl]) * e[sl]
+            speed = float(np.sqrt(v_des @ v_des))
+            if speed > vmax:
+                scale = vmax / speed
+                target[sl] = (self.accel_ref[sl] * scale + kd[sl] * (v_des * scale - state.twist[sl])
+                              - state.dJdq[sl])
+                self.saturated = True
+        return target
 
     def position_error(self, state: RobotState) -> float:
         """Tool position error norm (m)."""
