@@ -184,6 +184,8 @@ class PoseDMP:
         sigma_max = float(profile.s[-1]) / L
         qpath = self.orientation.rollout_phase(sigma_max, q0, eta0)
         if max_angular_speed is not None:
+            if not max_angular_speed > 0.0:
+                raise DMPError(f"max_angular_speed must be > 0 rad/s or None, got {max_angular_speed}")
             # omega = eta dsigma/dt = (|eta| / L) ds/dt along the grid
             rate = np.linalg.norm(qpath.dy, axis=1) / L
             rate = np.maximum(rate, np.concatenate([rate[1:], rate[-1:]]))  # eta is linear in between

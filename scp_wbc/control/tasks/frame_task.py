@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -62,6 +64,7 @@ class FrameTask(Task):
         kdo = critically_damped(kp_orientation, kd_orientation)
         self.kp = np.array([kp_position] * 3 + [kp_orientation] * 3)
         self.kd = np.array([kdp] * 3 + [kdo] * 3)
+        self._kp_over_kd = np.where(self.kd > 0.0, self.kp / np.maximum(self.kd, 1e-300), 0.0)
 
     def set_target(self, pose: np.ndarray, twist: np.ndarray | None = None, accel: np.ndarray | None = None) -> None:
         """Reference pose (4, 4) world, twist (6,) [v; w] world, classical acceleration (6,)."""
@@ -137,14 +140,18 @@ class FrameTask(Task):
         kp, kd = self.kp, self.kd
         target = self.accel_ref + kd * (self.twist_ref - state.twist) - kp * e - state.dJdq
         self.saturated = False
-        for sl, vmax in ((slice(0, 3), self.max_linear_speed), (slice(3, 6), self.max_angular_speed)):
-            if vmax is None or kd[sl.start] <= 0.0:
+        if self.max_linear_speed is None and self.max_angular_speed is None:
+            return target
+        v_des = self.twist_ref - self._kp_over_kd * e
+        v = v_des.tolist()
+        for i0, vmax in ((0, self.max_linear_speed), (3, self.max_angular_speed)):
+            if vmax is None or kd[i0] <= 0.0:
                 continue
-            v_des = self.twist_ref[sl] - (kp[sl] / kd[sl]) * e[sl]
-            speed = float(np.sqrt(v_des @ v_des))
+            speed = math.sqrt(v[i0] * v[i0] + v[i0 + 1] * v[i0 + 1] + v[i0 + 2] * v[i0 + 2])
             if speed > vmax:
+                sl = slice(i0, i0 + 3)
                 scale = vmax / speed
-                target[sl] = (self.accel_ref[sl] * scale + kd[sl] * (v_des * scale - state.twist[sl])
+                target[sl] = (self.accel_ref[sl] * scale + kd[sl] * (v_des[sl] * scale - state.twist[sl])
                               - state.dJdq[sl])
                 self.saturated = True
         return target
