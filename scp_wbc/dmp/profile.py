@@ -60,8 +60,8 @@ class PathSpeedProfile:
     def limited(self, v_cap: np.ndarray, h: float, max_accel: float) -> "PathSpeedProfile":
         """The same timing law with the path speed kept under a speed limit that varies along the path.
 
-        ``v_cap[j]`` (>= 0) is the largest allowed speed at ``s = j h`` (linear between
-        grid points, the last value beyond). The limit is first made reachable with path
+        ``v_cap[j]`` (>= 0) is the largest allowed speed at ``s = j h`` (its square linear
+        between grid points, i.e. constant deceleration; the last value beyond). The limit is first made reachable with path
         accelerations of at most ``max_accel`` (a backward and a forward pass over the grid), then
         the speed is ``min(ds(t), limit(s(t)))``, integrated from ``s[0]``; unlimited samples keep
         their ``dds``. The profile keeps its times, so a limited one ends earlier on the path.
@@ -80,11 +80,11 @@ class PathSpeedProfile:
         ds = np.empty(n)
         cur = float(self.s[0])
         last = len(v) - 1
-        vl = v.tolist()
+        vl = (v * v).tolist()
         for i in range(n):
             x = max(cur, 0.0) / h
             j = int(x)
-            lim = vl[last] if j >= last else vl[j] + (x - j) * (vl[j + 1] - vl[j])
+            lim = math.sqrt(vl[last] if j >= last else vl[j] + (x - j) * (vl[j + 1] - vl[j]))
             d = min(float(ds_in[i]), lim)
             s[i], ds[i] = cur, d
             if i + 1 < n:

@@ -238,3 +238,24 @@ def test_start_angular_velocity_is_not_amplified_when_the_path_speeds_up():
     omega = np.linalg.norm(tr.angular_velocity, axis=1)
     assert np.all(np.isfinite(omega))
     assert omega.max() < 1.5, omega.max()
+
+
+def test_a_limited_profile_keeps_under_the_limit_and_decelerates_within_max_accel():
+    """0.2 m/s cruise over a path whose speed limit drops to 0.02 m/s between 0.05 and 0.06 m:
+    the limited profile is under the limit everywhere, slows down ahead of the drop at no more
+    than max_accel, keeps the original speed where the limit is far, and s stays consistent."""
+    from scp_wbc.dmp import PathSpeedProfile
+
+    prof = PathSpeedProfile.constant(0.2, 1.0, 1000.0, start_speed=0.2)
+    h = 0.001
+    grid = np.arange(0.0, 0.3, h)
+    v_cap = np.where((grid >= 0.05) & (grid <= 0.06), 0.02, 10.0)
+    lim = prof.limited(v_cap, h, max_accel=2.0)
+    cap_at = np.interp(lim.s, grid, v_cap)
+    assert np.all(lim.ds <= np.maximum(cap_at, np.sqrt(0.02**2 + 2 * 2.0 * np.abs(lim.s - 0.05))) + 1e-9)
+    inside = (lim.s >= 0.05) & (lim.s <= 0.06)
+    assert inside.any() and np.all(lim.ds[inside] <= 0.02 + 1e-9)
+    assert np.min(np.gradient(lim.ds, lim.t)) > -2.0 * 1.05  # deceleration within max_accel
+    np.testing.assert_allclose(lim.ds[:50], 0.2)  # far from the drop: unchanged
+    np.testing.assert_allclose(np.diff(lim.s), lim.ds[:-1] * np.diff(lim.t), atol=1e-12)
+    assert lim.s[-1] < prof.s[-1]  # slower, so less path in the same time
