@@ -161,7 +161,7 @@ class PoseDMP:
         ``start``: the robot's current state (default: the demonstration's first pose at rest or
         at the profile's start speed along the learned tangent).
         ``max_angular_speed`` (rad/s): where the orientation turns fast per metre of path
-        (``|domega/ds|`` large, e.g. a turn over a millimetre of travel), the path speed is
+        (many rad/m, e.g. a turn over a millimetre of travel), the path speed is
         lowered so that ``|omega| <= max_angular_speed``, with path accelerations of at most
         ``max_path_accel`` m/s^2 towards the lowered speed (:meth:`PathSpeedProfile.limited`).
         Position and orientation stay in correspondence; the limited plan covers less path.
