@@ -31,12 +31,13 @@ clean-venv:
 	rm -rf $(VENV)
 
 # ---------------------------------------------------------------------------------------------
-# Committed checkpoints and results (heavy; hours on 2 CPU cores). Left empty, EPISODES takes the
-# per-task values the committed files were made with (demonstrations: whiteboard 80, free-form and
-# windscreen 100); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
+# Committed checkpoints and results (heavy; hours on 2 CPU cores). Left empty, EPISODES and STEPS
+# take the per-task values the committed files were made with (demonstrations: whiteboard 80,
+# free-form and windscreen 100; training: 2000 steps, then resumed to 6000 (whiteboard) or 5000
+# steps, each stage its own cosine schedule); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?=
-STEPS    ?= 2000
+STEPS    ?=
 GROUPS   ?= 2
 TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
@@ -52,7 +53,9 @@ demos: $(STAMP)
 
 checkpoints: $(STAMP)
 	for t in $(TASKS); do \
-	  $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $(STEPS) --threads 1 --out runs/train/$$t-iiwa14.pt && \
+	  st="$(STEPS)"; [ -n "$$st" ] || st=$$(case $$t in whiteboard) echo 2000 6000;; *) echo 2000 5000;; esac); \
+	  for s in $$st; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
+	    --override train.ckpt_every=250 --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 
