@@ -60,11 +60,12 @@ class PathSpeedProfile:
     def limited(self, v_cap: np.ndarray, h: float, max_accel: float) -> "PathSpeedProfile":
         """The same timing law with the path speed kept under a speed limit that varies along the path.
 
-        ``v_cap[j]`` (>= 0) is the largest allowed speed at ``s = j h`` (its square linear
-        between grid points, i.e. constant deceleration; the last value beyond). The limit is first made reachable with path
-        accelerations of at most ``max_accel`` (a backward and a forward pass over the grid), then
-        the speed is ``min(ds(t), limit(s(t)))``, integrated from ``s[0]``; unlimited samples keep
-        their ``dds``. The profile keeps its times, so a limited one ends earlier on the path.
+        ``v_cap[j]`` (>= 0) is the largest allowed speed at ``s = j h`` (its square linear between
+        grid points, i.e. constant deceleration; the last value beyond). The limit is first made
+        reachable with path accelerations of at most ``max_accel`` (a backward and a forward pass
+        over the grid), then the speed is ``min(ds(t), limit(s(t)))``, integrated from ``s[0]``;
+        unlimited samples keep their ``dds``. The profile keeps its times, so a limited one ends
+        earlier on the path.
         """
         if h <= 0 or max_accel <= 0:
             raise DMPError(f"speed limit: need grid step > 0 and max_accel > 0 (got {h}, {max_accel})")
