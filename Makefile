@@ -38,7 +38,7 @@ clean-venv:
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?=
 STEPS    ?=
-GROUPS   ?= 2
+GROUPS   ?= 3
 TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
 SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
