@@ -18,6 +18,8 @@ from scp_wbc.config import json_default
 #: Per-sample arrays of a :class:`RunLog` (name -> trailing shape description).
 SERIES = ("time", "q", "dq", "tau", "tool_pos", "tool_quat", "force_est", "force_gt", "in_contact",
           "contact_cmd", "stroke_id", "stains_remaining", "surface_distance", "ori_error")
+#: Per-sample arrays a log may lack (older logs, runners that do not record them): name -> width.
+OPTIONAL_SERIES = {"ref_pos": 3, "ref_quat": 4}
 
 
 class RunLogError(ValueError):
@@ -44,8 +46,8 @@ class RunLog:
             footprint passed over it in contact while it was still stained (until removed).
         events: unsafe events ``[{kind, time, detail}]``.
         meta: task, robot, method, seed, n_cells, time_budget, clean_time, ...
-        ref_pos: (T, 3) reference tool position sent to the controller, world, m (closed-loop
-            runs; None where the runner did not record it).
+        ref_pos, ref_quat: (T, 3) position m and (T, 4) orientation wxyz of the reference sent to
+            the controller, world (closed-loop runs; None where the runner did not record them).
     """
 
     time: np.ndarray
@@ -66,6 +68,7 @@ class RunLog:
     events: list[dict[str, Any]] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
     ref_pos: np.ndarray | None = None
+    ref_quat: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         T = len(np.asarray(self.time))
@@ -74,10 +77,13 @@ class RunLog:
             if a.shape[:1] != (T,):
                 raise RunLogError(f"RunLog.{name}: expected {T} samples, got shape {a.shape}")
             setattr(self, name, a)
-        if self.ref_pos is not None:
-            self.ref_pos = np.asarray(self.ref_pos, float)
-            if self.ref_pos.shape != (T, 3):
-                raise RunLogError(f"RunLog.ref_pos: expected shape ({T}, 3), got {self.ref_pos.shape}")
+        for name, width in OPTIONAL_SERIES.items():
+            a = getattr(self, name)
+            if a is not None:
+                a = np.asarray(a, float)
+                if a.shape != (T, width):
+                    raise RunLogError(f"RunLog.{name}: expected shape ({T}, {width}), got {a.shape}")
+                setattr(self, name, a)
         self.cell_wipes = np.asarray(self.cell_wipes, np.int32).reshape(-1)
 
     @property
@@ -90,8 +96,7 @@ class RunLog:
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: np.asarray(getattr(self, name)) for name in SERIES}
         arrays["cell_wipes"] = self.cell_wipes
-        if self.ref_pos is not None:
-            arrays["ref_pos"] = self.ref_pos
+        arrays.update({name: getattr(self, name) for name in OPTIONAL_SERIES if getattr(self, name) is not None})
         arrays["_json"] = np.array(json.dumps({"events": self.events, "meta": self.meta}, default=json_default))
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, **arrays)
@@ -107,8 +112,7 @@ class RunLog:
                 extra = json.loads(str(z["_json"]))
                 kw = {name: z[name] for name in SERIES}
                 kw["cell_wipes"] = z["cell_wipes"]
-                if "ref_pos" in z.files:
-                    kw["ref_pos"] = z["ref_pos"]
+                kw.update({name: z[name] for name in OPTIONAL_SERIES if name in z.files})
         except (OSError, KeyError, ValueError) as exc:
             raise RunLogError(f"{path}: not a run log ({exc})") from exc
         return cls(**kw, events=extra["events"], meta=extra["meta"])

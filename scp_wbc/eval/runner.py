@@ -227,7 +227,8 @@ def to_run_log(result: "EpisodeResult", extra_meta: dict[str, Any] | None = None
                   surface_distance=arr(lg.surface_distance, (n,)), ori_error=arr(lg.ori_error, (n,)),
                   cell_wipes=np.asarray(st.wipe_count)[np.asarray(st.initial, bool)],
                   events=list(result.unsafe_events), meta=meta,
-                  ref_pos=arr(lg.ref_pos, (n, 3)) if len(lg.ref_pos) == n else None)
+                  ref_pos=arr(lg.ref_pos, (n, 3)) if len(lg.ref_pos) == n else None,
+                  ref_quat=arr(lg.ref_quat, (n, 4)) if len(lg.ref_quat) == n else None)
 
 
 def displaced_task(task: Any, dist: Disturbances) -> Any:

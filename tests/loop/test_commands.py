@@ -45,6 +45,8 @@ def test_run_expert_writes_record_log_and_replay(tmp_path, capsys):
     assert log.time[-1] == pytest.approx(1.5, abs=0.02)
     assert log.ref_pos.shape == (len(log.time), 3)  # the reference the controller was sent
     assert np.all(np.linalg.norm(log.ref_pos - log.tool_pos, axis=1) < 0.05)
+    assert log.ref_quat.shape == (len(log.time), 4)
+    np.testing.assert_allclose(np.linalg.norm(log.ref_quat, axis=1), 1.0, atol=1e-9)
     html = (out / "replay.html").read_text()
     assert len(html) > 10_000 and "meshcat" in html.lower()
     assert str(out) in capsys.readouterr().out

@@ -105,12 +105,16 @@ def test_run_log_roundtrip_and_shape_check(tmp_path):
     np.testing.assert_array_equal(back.tool_pos, log.tool_pos)
     with pytest.raises(RunLogError):
         make_log(force_gt=np.zeros(5))
-    assert back.ref_pos is None  # not recorded: stays absent
+    assert back.ref_pos is None and back.ref_quat is None  # not recorded: stays absent
     ref = np.random.default_rng(0).normal(size=(121, 3))
-    again = RunLog.load(make_log(ref_pos=ref).save(tmp_path / "b.npz"))
+    refq = np.random.default_rng(1).normal(size=(121, 4))
+    again = RunLog.load(make_log(ref_pos=ref, ref_quat=refq).save(tmp_path / "b.npz"))
     np.testing.assert_array_equal(again.ref_pos, ref)
+    np.testing.assert_array_equal(again.ref_quat, refq)
     with pytest.raises(RunLogError, match="ref_pos"):
         make_log(ref_pos=np.zeros((5, 3)))
+    with pytest.raises(RunLogError, match="ref_quat"):
+        make_log(ref_quat=np.zeros((121, 3)))
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(RunLogError):
         RunLog.load(tmp_path / "junk.npz")
