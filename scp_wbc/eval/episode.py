@@ -91,13 +91,20 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
     setup = TrialSetup(task=task_cfg, robot=robot_model, method_name=method,
                        method_config=config)
     if method in LEARNED:
-        from scp_wbc.policy.checkpoint import load_policy
+        from scp_wbc.policy.checkpoint import CheckpointError, load_checkpoint
+        from scp_wbc.sim.cameras import placement_mismatch
 
         setup.checkpoint = resolve_checkpoint(str(task_name), str(robot_name), checkpoint)
         # one intra-op thread: the 1 kHz loop shares the CPU, and the small cpu-config network
         # infers faster on one thread than on two contended ones
         torch.set_num_threads(int(os.environ.get("SCP_WBC_TORCH_THREADS", "1")))
-        setup.policy = load_policy(setup.checkpoint)
+        ck = load_checkpoint(setup.checkpoint)
+        bad = placement_mismatch(ck.extra.get("cameras"), task_cfg)
+        if bad:
+            raise CheckpointError(f"{setup.checkpoint}: the policy was trained on images from other camera "
+                                  f"placements than task {task_cfg.name!r} renders ({'; '.join(bad)}); run it "
+                                  f"with the task file its demonstrations were made with")
+        setup.policy = (ck.ema_policy if ck.ema_policy is not None else ck.policy).eval()
         if method == "scp":
             from scp_wbc.methods.demo_prior import prior_for_checkpoint
 

@@ -45,7 +45,8 @@ class DemosReport:
 def dataset_attrs(task: Any, robot: Any, seed: int) -> dict[str, Any]:
     """Root attributes of a demonstration dataset (compared when a dataset is resumed)."""
     return {"task": task.name, "robot": robot.name, "camera_names": list(task.cameras.names),
-            "image_size": list(task.cameras.size), "low_dim_hz": float(task.episode.record_hz),
+            "image_size": list(task.cameras.size), "camera_fovy_deg": float(task.cameras.fovy_deg),
+            "camera_framing": float(task.cameras.framing), "low_dim_hz": float(task.episode.record_hz),
             "image_hz": float(task.episode.policy_hz), "seed": int(seed), "generator": "scripted-operator"}
 
 

@@ -100,6 +100,9 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     ds = SequenceDataset(rb, cfg, train_eps)
     val_ds = SequenceDataset(rb, cfg, val_eps) if val_eps else None
     fingerprint = rb.fingerprint()
+    # the camera placement of the training images (``camera_<key>`` attrs of the demonstrations;
+    # missing in datasets from before it was recorded), checked against the task at run time
+    cameras = {k: float(rb.attrs[f"camera_{k}"]) for k in ("fovy_deg", "framing") if f"camera_{k}" in rb.attrs}
     local_bs = tc.batch_size // world
     if len(ds) < tc.batch_size:
         raise ConfigError(f"{data}: {len(ds)} training samples, fewer than batch_size {tc.batch_size}")
@@ -153,7 +156,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
             return
         save_checkpoint(out, policy, ema_policy=ema.model, ema_step_count=ema.step_count, step=step, seed=seed,
                         dataset_fingerprint=fingerprint, optimizer=opt, lr_scheduler=sched,
-                        extra={"history": history, "train_episodes": train_eps, "val_episodes": val_eps})
+                        extra={"history": history, "train_episodes": train_eps, "val_episodes": val_eps,
+                               "cameras": cameras})
 
     bar = tqdm(total=tc.steps, initial=start, disable=not (progress and rank == 0), desc="train", unit="step",
                dynamic_ncols=True)

@@ -30,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "tasks", help="list tasks, or check a task file",
         description="Without arguments: list tasks/*.yaml. 'tasks check TASK' loads a task file strictly, "
                     "builds its surface and checks by IK that the robot (--robot) reaches its approach pose "
-                    "and the surface region with the task's tool. Exit 1 if a check FAILs, 2 on bad input.")
+                    "and the surface region with the task's tool, then reports how much of each camera's "
+                    "image the surface covers (WARN under 15 %). Exit 1 if a check FAILs, 2 on bad input.")
     t.set_defaults(func=_list_tasks)
     tsub = t.add_subparsers(dest="tasks_command", metavar="ACTION")
     tc = tsub.add_parser("check", help="validate a task file and its reachability",
@@ -41,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     tc.add_argument("--grid", type=_positive_int, default=3, help="surface points per side checked (default 3)")
     tc.add_argument("--margin", type=float, default=0.05, help="distance from the surface border, m (default 0.05)")
     tc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    tc.add_argument("--no-cameras", action="store_true",
+                    help="skip the camera report (how much of each image the surface covers)")
     tc.set_defaults(func=_check_task)
 
 
@@ -143,5 +146,32 @@ def _check_task(args: argparse.Namespace) -> int:
         return _report(f"task '{task.name}'", lines)
     if args.margin < 0 or 2 * args.margin >= min(a, b):
         raise ConfigError(f"--margin must be >= 0 and leave part of the {a:.2f} x {b:.2f} m surface, got {args.margin}")
-    lines.append(check_reachability(robot, task, grid=args.grid, margin=args.margin, seed=args.seed))
+    reach = check_reachability(robot, task, grid=args.grid, margin=args.margin, seed=args.seed)
+    lines.append(reach)
+    if reach.passed and not args.no_cameras:
+        lines += _camera_lines(robot, task)
     return _report(f"task '{task.name}' with robot '{robot.name}'", lines)
+
+
+#: a camera that shows the surface on less of its image than this gets a warning
+MIN_SURFACE_FRACTION = 0.15
+
+
+def _camera_lines(robot, task) -> list:
+    """One line per camera: the share of its image the surface covers at the start configuration,
+    and how many pixels a stain cell spans there (the policy sees stains through these)."""
+    from scp_wbc.expert.episode import prepare_robot_and_plant, start_configuration
+    from scp_wbc.robot.check import CheckLine
+    from scp_wbc.sim.cameras import camera_views
+
+    q0 = start_configuration(robot, task)
+    plant = prepare_robot_and_plant(robot, task, 0, render=True)
+    try:
+        views = camera_views(plant, q0, task.stains.cell_size)
+    finally:
+        plant.close()
+    return [CheckLine(f"camera {v.camera}", v.surface_fraction >= MIN_SURFACE_FRACTION,
+                      f"surface on {100 * v.surface_fraction:.0f} % of the {v.image_size[1]}x{v.image_size[0]} image "
+                      f"at the start pose; a {1000 * task.stains.cell_size:.0f} mm stain cell is "
+                      f"{v.px_per_cell:.2f} px wide (median; cameras.framing {task.cameras.framing:g})", warn_only=True)
+            for v in views]

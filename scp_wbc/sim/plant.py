@@ -307,6 +307,12 @@ class Plant:
         local x, rows along local y (row 0 at y = -b/2)."""
         return stain_texture_pixel_coords(self.surface, self.info.texture_size)
 
+    def stain_texture(self) -> np.ndarray:
+        """A copy of the texture image (H, W, 3) uint8 the surface shows now."""
+        h, w = self.info.texture_size
+        adr = self.model.tex_adr[self._tex_id]
+        return self.model.tex_data[adr: adr + h * w * 3].reshape(h, w, 3).copy()
+
     def set_stain_texture(self, rgb: np.ndarray) -> None:
         """Show ``rgb`` (H, W, 3) uint8 on the surface.
 

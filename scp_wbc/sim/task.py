@@ -79,11 +79,19 @@ from scp_wbc.sim.cameras import CAMERA_NAMES  # noqa: E402
 
 @dataclass
 class CameraSpec:
-    """Rendered cameras: image ``size`` (h, w) px and ``names`` (subset of wrist, front, side)."""
+    """Rendered cameras: image ``size`` (h, w) px and ``names`` (subset of wrist, front, side).
+
+    ``fovy_deg``: vertical field of view of the fixed cameras (the wrist camera has 20 deg more).
+    ``framing``: distance of the fixed cameras from the surface centre, as the half-width of the
+    view at that distance over the surface's larger side (1.1: the surface spans under half the
+    image; 0.75: about two thirds, twice the pixels per stain). A policy is tied to the framing of
+    its training images.
+    """
 
     size: tuple[int, int] = (96, 96)
     names: list[str] = field(default_factory=lambda: list(CAMERA_NAMES))
     fovy_deg: float = 55.0
+    framing: float = 1.1
 
     def validate(self, source: str) -> None:
         for i, s in enumerate(self.size):
@@ -93,6 +101,7 @@ class CameraSpec:
             raise TaskConfigError(f"{source}: key 'cameras.names': expected a non-empty subset of "
                                   f"{list(CAMERA_NAMES)}, got {self.names}")
         check_range(source, "cameras.fovy_deg", self.fovy_deg, 10.0, 120.0)
+        check_range(source, "cameras.framing", self.framing, 0.3, 5.0)
 
 
 @dataclass

@@ -42,6 +42,7 @@ def pipeline(tmp_path_factory):
     robot = load_robot("iiwa14")
     data = tmp / "demos.zarr"
     attrs = {"task": "whiteboard", "robot": "iiwa14", "camera_names": [CAM], "image_size": list(SIZE),
+             "camera_fovy_deg": task.cameras.fovy_deg, "camera_framing": task.cameras.framing,
              "low_dim_hz": 120, "image_hz": 10}
     rb = ReplayBuffer.create(data, attrs, demos_schema(robot.n, [CAM], SIZE))
     for seed in range(2):
@@ -152,3 +153,20 @@ def test_prior_command_writes_beside_the_checkpoint(pipeline, tmp_path, capsys):
     loaded = DemoPrior.load(tmp_path / "other")
     assert loaded.force_ref == pytest.approx(prior.force_ref)
     assert "RMS residual" in capsys.readouterr().out
+
+
+def test_a_policy_refuses_a_task_rendered_from_other_camera_placements(pipeline):
+    """The checkpoint records the camera placement of its training images; a task whose fixed
+    cameras stand elsewhere (here: closer, ``cameras.framing``) is refused with the key named."""
+    import copy
+
+    from scp_wbc.eval.episode import load_setup
+    from scp_wbc.policy.checkpoint import CheckpointError, load_checkpoint
+
+    task, robot, ckpt, _ = pipeline
+    assert load_checkpoint(ckpt).extra["cameras"] == {"fovy_deg": 55.0, "framing": 1.1}
+    moved = copy.deepcopy(task)
+    moved.cameras.framing = 0.75
+    with pytest.raises(CheckpointError, match=r"cameras.framing: 1.1 -> 0.75"):
+        load_setup(moved, robot, "dp", checkpoint=ckpt)
+    assert load_setup(task, robot, "dp", checkpoint=ckpt).policy is not None

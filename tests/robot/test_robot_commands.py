@@ -97,6 +97,17 @@ def test_tasks_check_reachable_and_unreachable(tmp_path, capsys):
     rc, out, _ = run(capsys, "tasks", "check", str(near), "--robot", "panda", "--grid", "2")
     assert rc == 0, out
     assert "surface points reached 4/4" in out
+    # the camera report: one line per camera, the cell width in pixels from the framing
+    widths = {}
+    for framing in (1.1, 0.75):
+        near.write_text(_task_yaml(near, 0.5).read_text() + f"cameras: {{framing: {framing}}}\n")
+        rc, out, _ = run(capsys, "tasks", "check", str(near), "--robot", "panda", "--grid", "2")
+        assert rc == 0, out
+        lines = {c: next(line for line in out.splitlines() if f"camera {c}:" in line) for c in ("wrist", "front", "side")}
+        widths[framing] = float(lines["front"].split("stain cell is ")[1].split(" px")[0])
+    assert widths[0.75] == pytest.approx(widths[1.1] * 1.1 / 0.75, rel=0.05)
+    rc, out, _ = run(capsys, "tasks", "check", str(near), "--robot", "panda", "--grid", "2", "--no-cameras")
+    assert rc == 0 and "camera front" not in out
     far = _task_yaml(tmp_path / "far.yaml", 2.5)
     rc, out, _ = run(capsys, "tasks", "check", str(far), "--robot", "panda", "--grid", "2")
     assert rc == 1

@@ -158,6 +158,41 @@ def test_squeegee_ends_touch_only_when_aligned():
     assert last.in_contact and not last.uniform and sum(last.ends_touching) == 1
 
 
+def test_a_tighter_framing_brings_the_fixed_cameras_closer_and_shows_stains_larger(iiwa, whiteboard):
+    import copy
+
+    from scp_wbc.sim.cameras import camera_views
+
+    views, stain_px, seen = {}, {}, {}
+    for framing in (1.1, 0.75):
+        task = copy.deepcopy(whiteboard)
+        task.cameras.framing = framing
+        plant = Plant(iiwa, task, render_size=(96, 96))
+        plant.reset(ik(iiwa, tool_target_on_surface(plant.surface, 0.0, -0.1, 0.08), iiwa.q_home))
+        c = plant.surface.point(0.0, 0.0)
+        views[framing] = {cam: float(np.linalg.norm(plant.data.cam(cam).xpos - c)) for cam in ("front", "side", "wrist")}
+        before = plant.render("front").astype(int)
+        tex = plant.base_texture()
+        X, Y = plant.texture_pixel_coords()
+        tex[(np.abs(X - 0.05) < 0.02) & (np.abs(Y - 0.12) < 0.02)] = (200, 0, 0)   # a 4 cm square
+        plant.set_stain_texture(tex)
+        stained = plant.render("front")
+        stain_px[framing] = int((np.abs(stained.astype(int) - before).sum(-1) > 30).sum())
+        seen[framing] = {v.camera: v for v in camera_views(plant, plant.q, 0.005)}
+        assert np.array_equal(plant.render("front"), stained)  # the stained texture is back
+        plant.close()
+    for cam in ("front", "side"):
+        assert views[0.75][cam] == pytest.approx(views[1.1][cam] * 0.75 / 1.1, rel=1e-6)
+    assert views[0.75]["wrist"] == pytest.approx(views[1.1]["wrist"], abs=1e-9)
+    # the same stain covers about (1.1 / 0.75)^2 = 2.15 times the pixels
+    assert stain_px[1.1] > 5 and stain_px[0.75] > 1.6 * stain_px[1.1]
+    # the view report sees the same: cells 1.1 / 0.75 times wider, the surface on more of the image
+    for cam in ("front", "side"):
+        assert seen[0.75][cam].px_per_cell == pytest.approx(seen[1.1][cam].px_per_cell * 1.1 / 0.75, rel=0.05)
+        assert seen[0.75][cam].surface_fraction > 1.6 * seen[1.1][cam].surface_fraction > 0.05
+    assert seen[1.1]["wrist"].px_per_cell == pytest.approx(seen[0.75]["wrist"].px_per_cell)
+
+
 def test_cameras_render_non_constant_images_and_show_stains(iiwa, whiteboard):
     plant = Plant(iiwa, whiteboard, render_size=(64, 80))
     q = ik(iiwa, tool_target_on_surface(plant.surface, 0.0, 0.1, 0.08), iiwa.q_home)

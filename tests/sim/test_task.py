@@ -83,6 +83,7 @@ def test_unknown_key_names_file_and_key(tmp_path):
     (("tool", "type"), "mop", r"tool.type.*expected one of"),
     (("tool", "sponge", "thickness"), "thick", r"tool.sponge.thickness.*number"),
     (("cameras", "names"), ["top"], r"cameras.names"),
+    (("cameras", "framing"), 0.1, r"cameras.framing.*out of range"),
     (("episode", "policy_hz"), 0.0, r"episode.policy_hz.*out of range"),
     (("controller", "force", "kq"), 1.0, r"controller.force.kq"),
     (("stains", "colour"), [1, 0, 0], r"stains.colour"),
