@@ -31,13 +31,13 @@ clean-venv:
 	rm -rf $(VENV)
 
 # ---------------------------------------------------------------------------------------------
-# Committed checkpoints and results (heavy; hours on 2 CPU cores). Left empty, EPISODES and STEPS
-# take the per-task values the committed files were made with (demonstrations: whiteboard 80,
-# free-form and windscreen 100; training: 2000 steps, then resumed to 6000 (whiteboard) or 5000
-# steps, each stage its own cosine schedule); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
+# Committed checkpoints and results (heavy; hours on 2 CPU cores). The defaults are the values the
+# committed files were made with (100 demonstrations and 4000 training steps per task); the
+# paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages ("2000 6000": each
+# later one resumes the previous with its own cosine schedule).
 TASKS    ?= whiteboard freeform windscreen
-EPISODES ?=
-STEPS    ?=
+EPISODES ?= 100
+STEPS    ?= 4000
 GROUPS   ?= 3
 TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
@@ -47,14 +47,12 @@ SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
 
 demos: $(STAMP)
 	for t in $(TASKS); do \
-	  ep=$(EPISODES); [ -n "$$ep" ] || ep=$$(case $$t in whiteboard) echo 80;; *) echo 100;; esac); \
-	  $(SCP) demos --task $$t --robot iiwa14 --episodes $$ep \
+	  $(SCP) demos --task $$t --robot iiwa14 --episodes $(EPISODES) \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) --out data/$$t-iiwa14.zarr; done
 
 checkpoints: $(STAMP)
 	for t in $(TASKS); do \
-	  st="$(STEPS)"; [ -n "$$st" ] || st=$$(case $$t in whiteboard) echo 2000 6000;; *) echo 2000 5000;; esac); \
-	  for s in $$st; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
+	  for s in $(STEPS); do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
 	    --override train.ckpt_every=250 --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done

@@ -51,7 +51,9 @@ controller:
   posture: {weight: 0.001, kp: 25.0}
 approach: {height: 0.05, xy: [0.0, 0.0]}
 episode: {time_budget: 50.0, policy_hz: 10.0, record_hz: 120.0}
-cameras: {size: [96, 96], names: [wrist, front, side]}
+# the fixed cameras stand close enough that the surface fills about two thirds of their view
+# (the committed policy was trained on images taken so; scp-wbc tasks check T shows the views)
+cameras: {size: [96, 96], names: [wrist, front, side], framing: 0.75}
 # SCP execution (scp_wbc.methods.scp.SCPConfig): a sponge is wiped on without lifting, so intents
 # up to 3 cm above the surface are held on it (fading out to free space at 6 cm)
 scp: {free_distance: [0.03, 0.06]}

@@ -47,4 +47,6 @@ controller:
   posture: {weight: 0.001, kp: 25.0}
 approach: {height: 0.05, xy: [0.0, 0.0]}
 episode: {time_budget: 60.0, policy_hz: 10.0, record_hz: 120.0}
-cameras: {size: [96, 96], names: [wrist, front, side]}
+# the fixed cameras stand close enough that the surface fills about two thirds of their view
+# (the committed policy was trained on images taken so; scp-wbc tasks check T shows the views)
+cameras: {size: [96, 96], names: [wrist, front, side], framing: 0.75}
