@@ -157,16 +157,17 @@ def test_prior_command_writes_beside_the_checkpoint(pipeline, tmp_path, capsys):
 
 def test_a_policy_refuses_a_task_rendered_from_other_camera_placements(pipeline):
     """The checkpoint records the camera placement of its training images; a task whose fixed
-    cameras stand elsewhere (here: closer, ``cameras.framing``) is refused with the key named."""
+    cameras stand elsewhere (here: farther, ``cameras.framing``) is refused with the key named."""
     import copy
 
     from scp_wbc.eval.episode import load_setup
     from scp_wbc.policy.checkpoint import CheckpointError, load_checkpoint
 
     task, robot, ckpt, _ = pipeline
-    assert load_checkpoint(ckpt).extra["cameras"] == {"fovy_deg": 55.0, "framing": 1.1}
+    framing = task.cameras.framing
+    assert load_checkpoint(ckpt).extra["cameras"] == {"fovy_deg": task.cameras.fovy_deg, "framing": framing}
     moved = copy.deepcopy(task)
-    moved.cameras.framing = 0.75
-    with pytest.raises(CheckpointError, match=r"cameras.framing: 1.1 -> 0.75"):
+    moved.cameras.framing = framing + 0.25
+    with pytest.raises(CheckpointError, match=rf"cameras.framing: {framing:g} -> {framing + 0.25:g}"):
         load_setup(moved, robot, "dp", checkpoint=ckpt)
     assert load_setup(task, robot, "dp", checkpoint=ckpt).policy is not None
