@@ -104,7 +104,7 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
             raise CheckpointError(f"{setup.checkpoint}: the policy was trained on images from other camera "
                                   f"placements than task {task_cfg.name!r} renders ({'; '.join(bad)}); run it "
                                   f"with the task file its demonstrations were made with")
-        setup.policy = (ck.ema_policy if ck.ema_policy is not None else ck.policy).eval()
+        setup.policy = ck.deployed().eval()
         if method == "scp":
             from scp_wbc.methods.demo_prior import prior_for_checkpoint
 

@@ -46,6 +46,10 @@ class Checkpoint:
     lr_scheduler: dict | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def deployed(self, use_ema: bool = True) -> DiffusionPolicy:
+        """The policy to run: the EMA weights when present and ``use_ema``, else the training weights."""
+        return self.ema_policy if (use_ema and self.ema_policy is not None) else self.policy
+
 
 def save_checkpoint(path: str | Path, policy: DiffusionPolicy, *, ema_policy: DiffusionPolicy | None = None,
                     ema_step_count: int = 0, step: int = 0, seed: int = 0, dataset_fingerprint: str = "",
@@ -121,9 +125,7 @@ def load_checkpoint(path: str | Path, expected_config: PolicyConfig | None = Non
 
 def load_policy(path: str | Path, use_ema: bool = True, device: str | torch.device = "cpu") -> DiffusionPolicy:
     """The policy (EMA weights when present and ``use_ema``) of a checkpoint, in eval mode on ``device``."""
-    ck = load_checkpoint(path)
-    pol = ck.ema_policy if (use_ema and ck.ema_policy is not None) else ck.policy
-    return pol.to(device).eval()
+    return load_checkpoint(path).deployed(use_ema).to(device).eval()
 
 
 def _build(path: Path, cfg: PolicyConfig, sm: ShapeMeta, state: dict) -> DiffusionPolicy:

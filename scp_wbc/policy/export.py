@@ -13,7 +13,7 @@ def export_checkpoint(src: str | Path, dst: str | Path) -> Path:
     exactly like the training checkpoint (same config, normaliser, fingerprint, step, seed) but
     cannot resume training."""
     ck = load_checkpoint(src)
-    policy = ck.ema_policy if ck.ema_policy is not None else ck.policy
+    policy = ck.deployed()
     extra = dict(ck.extra)
     extra["exported_from_step"] = ck.step
     return save_checkpoint(dst, policy, step=ck.step, seed=ck.seed, dataset_fingerprint=ck.dataset_fingerprint,
