@@ -44,6 +44,8 @@ episode: {time_budget: 40.0, policy_hz: 10.0, record_hz: 120.0}
 # the fixed cameras stand close enough that the surface fills about two thirds of their view
 # (the committed policy was trained on images taken so; scp-wbc tasks check T shows the views)
 cameras: {size: [96, 96], names: [wrist, front, side], framing: 0.75}
-# SCP execution (scp_wbc.methods.scp.SCPConfig): a sponge is wiped on without lifting, so intents
-# up to 3 cm above the surface are held on it (fading out to free space at 6 cm)
-scp: {free_distance: [0.03, 0.06]}
+# SCP execution (scp_wbc.methods.scp.SCPConfig): a sponge is wiped on, so intents up to 3 cm above
+# the surface are held on it (fading out to free space at 6 cm), unless the policy predicts less
+# than 2 N there: then it is a lift between stains (off the surface above 0.8-2 cm). The tool
+# stays off at most 4 s (the demonstrations' lifts last up to 3.6 s), then SCP puts it back on.
+scp: {free_distance: [0.03, 0.06], lift_force: 2.0, lift_time: 4.0}

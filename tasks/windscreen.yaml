@@ -50,3 +50,7 @@ episode: {time_budget: 60.0, policy_hz: 10.0, record_hz: 120.0}
 # the fixed cameras stand close enough that the surface fills about two thirds of their view
 # (the committed policy was trained on images taken so; scp-wbc tasks check T shows the views)
 cameras: {size: [96, 96], names: [wrist, front, side], framing: 0.75}
+# SCP execution (scp_wbc.methods.scp.SCPConfig): the squeegee lifts between lanes as the policy
+# asks (SCPConfig's free_distance), but stays off the glass at most 4 s (the demonstrations'
+# lifts last up to 3.6 s), then SCP puts it back on
+scp: {lift_time: 4.0}

@@ -25,6 +25,10 @@ Definitions (all on the recorded stream, world frame, SI units unless the name s
   (``contact_cmd``), excluding the first ``settle`` seconds after each request onset
   (touch-down), where the tool was not in contact.
 - **peak force**: maximum ground-truth normal force (N).
+- **failure mode** of a failed trial: ``unsafe`` (an unsafe event), else ``stalled_on_surface``
+  when the tool was in contact for at least half of the time after the last cell it removed,
+  else ``stalled_off_surface``; ``""`` for a successful trial. Beside it, the stained cells
+  left at the end (``cells_left``) of the ``cells_initial`` stained at the start.
 """
 
 from __future__ import annotations
@@ -154,6 +158,30 @@ def contact_loss_fraction(log: RunLog, settle: float = 0.3) -> float:
     return float(np.mean(~np.asarray(log.in_contact, bool)[m]))
 
 
+FAILURE_MODES = ("unsafe", "stalled_on_surface", "stalled_off_surface")
+
+
+def last_removal_time(log: RunLog) -> float:
+    """Episode time (s) of the last change of the stained-cell count (0 if nothing was removed)."""
+    s = np.asarray(log.stains_remaining)
+    if s.size == 0:
+        return 0.0
+    changed = np.nonzero(s != s[-1])[0]
+    return float(log.time[changed[-1] + 1]) if changed.size else float(log.time[0])
+
+
+def failure_mode(log: RunLog, contact_share: float = 0.5) -> str:
+    """Why a trial failed (see the module docstring); ``""`` for a successful trial."""
+    if success(log):
+        return ""
+    if log.events:
+        return "unsafe"
+    t = np.asarray(log.time, float)
+    after = t >= last_removal_time(log)
+    c = np.asarray(log.in_contact, bool)[after]
+    return "stalled_on_surface" if c.size and float(c.mean()) >= contact_share else "stalled_off_surface"
+
+
 def peak_force(log: RunLog) -> float:
     """Maximum ground-truth normal force, N."""
     f = np.asarray(log.force_gt, float)
@@ -178,6 +206,9 @@ class TrialMetrics:
     contact_loss: float
     peak_force: float
     unsafe_events: int
+    cells_initial: int | None = None
+    cells_left: int | None = None
+    failure: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -194,7 +225,9 @@ def trial_metrics(log: RunLog) -> TrialMetrics:
         peak_acc=float(acc.max()) if acc.size else 0.0, mean_acc=float(acc.mean()) if acc.size else 0.0,
         curvature_mean=float(k.mean()) if k.size else float("nan"),
         curvature_p95=float(np.percentile(k, 95)) if k.size else float("nan"),
-        contact_loss=contact_loss_fraction(log), peak_force=peak_force(log), unsafe_events=len(log.events))
+        contact_loss=contact_loss_fraction(log), peak_force=peak_force(log), unsafe_events=len(log.events),
+        cells_initial=int(log.meta.get("n_cells", log.stains_remaining[0] if log.n_samples else 0)),
+        cells_left=int(log.stains_remaining[-1]) if log.n_samples else 0, failure=failure_mode(log))
 
 
 def _nanmean(xs: Sequence[float]) -> float | None:
@@ -208,10 +241,15 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
 
     ``success_mean`` / ``success_std``: mean and std over groups of the per-group success rate;
     ``awt``: mean wipe times over successful trials (``None`` if none); SAE means are over all
-    trials' in-contact means; ``peak_acc`` the mean over trials of each trial's peak.
+    trials' in-contact means; ``peak_acc`` the mean over trials of each trial's peak;
+    ``failures``: failed trials per failure mode; ``cells_left_median``: median stained cells left
+    by the failed trials; ``cleaned_fraction``: mean over trials of the share of cells removed
+    (the last three only over trials that recorded them).
     """
     rates = [float(np.mean([m.success for m in g])) for g in groups if len(g)]
     flat = [m for g in groups for m in g]
+    failed = [m for m in flat if not m.success and m.failure]
+    recorded = [m for m in flat if m.cells_initial and m.cells_left is not None]
     return {
         "success_mean": float(np.mean(rates)) if rates else 0.0,
         "success_std": float(np.std(rates)) if rates else 0.0,
@@ -224,6 +262,11 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
         "peak_force": _nanmean([m.peak_force for m in flat]),
         "clean_time": _nanmean([m.clean_time for m in flat if m.success]),
         "unsafe_events": int(sum(m.unsafe_events for m in flat)),
+        "failures": {k: sum(m.failure == k for m in failed) for k in FAILURE_MODES} if failed else {},
+        "cells_left_median": float(np.median([m.cells_left for m in failed if m.cells_left is not None]))
+        if any(m.cells_left is not None for m in failed) else None,
+        "cleaned_fraction": float(np.mean([1.0 - m.cells_left / m.cells_initial for m in recorded]))
+        if recorded else None,
         "trials": len(flat),
         "groups": len(rates),
     }

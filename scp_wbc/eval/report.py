@@ -8,7 +8,9 @@ normal force in contact, and the position SAE measured from the pressed depth, `
 with ``d`` the tool frame's signed distance from the surface and ``delta`` the compression of
 the task's compliant tool at the task's reference force. The plain position SAE ``|d|`` counts
 that compression as error, so a method that presses as demonstrated scores worse on it than one
-that barely touches.
+that barely touches. The failure rows (cells removed, failure modes, cells left) come from the
+record, or, for an evaluation written before the record carried them, from its run logs when
+every trial has one.
 
 Figures (PNG, matplotlib Agg), as the paper's Figs. 7-8: for each task, the position and
 orientation SAE during contact and the acceleration and curvature profiles of the tool path,
@@ -104,6 +106,42 @@ def contact_stats(d: Path, depth: float | None) -> tuple[float | None, float | N
     return (float(np.mean(forces)) if forces else None, float(np.mean(errs)) if errs else None)
 
 
+def failure_stats(d: Path, r: dict[str, Any]) -> tuple[float | None, dict[str, int] | None, float | None]:
+    """(mean share of cells removed, failed trials per failure mode, median cells left by the failed
+    trials) of one evaluation; ``(None, None, None)`` where neither the record nor a complete set of
+    run logs gives them."""
+    if r.get("cleaned_fraction") is not None:
+        return r["cleaned_fraction"], dict(r.get("failures") or {}), r.get("cells_left_median")
+    from scp_wbc.eval.log import RunLog
+    from scp_wbc.eval.metrics import FAILURE_MODES, failure_mode
+
+    files = sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []
+    if not files or len(files) < int(r.get("trials") or 0):
+        return None, None, None
+    shares, modes, left = [], dict.fromkeys(FAILURE_MODES, 0), []
+    for f in files:
+        try:
+            log = RunLog.load(f)
+        except Exception:  # noqa: BLE001 - a damaged log: the rows stay empty rather than wrong
+            return None, None, None
+        n0 = int(log.meta.get("n_cells", log.stains_remaining[0] if log.n_samples else 0))
+        n1 = int(log.stains_remaining[-1]) if log.n_samples else n0
+        if n0:
+            shares.append(1.0 - n1 / n0)
+        mode = failure_mode(log)
+        if mode:
+            modes[mode] += 1
+            left.append(n1)
+    return (float(np.mean(shares)) if shares else None, modes if left else {},
+            float(np.median(left)) if left else None)
+
+
+def _modes(m: dict[str, int] | None) -> str:
+    if m is None:
+        return "--"
+    return " / ".join(str(m.get(k, 0)) for k in ("stalled_on_surface", "stalled_off_surface", "unsafe"))
+
+
 def _pm(mean: Any, std: Any, digits: int = 2) -> str:
     if mean is None:
         return "--"
@@ -126,6 +164,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     head = "| | " + " | ".join(f"**{LABELS.get(m, m)}**" if m == "scp" else LABELS.get(m, m) for m in methods) + " |"
     sep = "|---|" + "---|" * len(methods)
     succ, awt, sp, so, acc, uns, n, fc, sd = [], [], [], [], [], [], [], [], []
+    cleaned, modes, left = [], [], []
     depth = pressed_depth(task.split(" ")[0])
     for m in methods:
         d, r = rows[m]
@@ -140,6 +179,10 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
         acc.append(_num(r.get("peak_acc")))
         uns.append(str(r.get("unsafe_events", "--")))
         n.append(str(r.get("trials", "--")))
+        share, mode, med = failure_stats(d, r)
+        cleaned.append(_num(None if share is None else 100.0 * share, 1))
+        modes.append(_modes(mode))
+        left.append(_num(med, 0))
     lines = [f"### {task}", "", head, sep,
              "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
              "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
@@ -149,6 +192,9 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "| peak acc (m/s$^2$) $\\downarrow$ | " + " | ".join(acc) + " |",
              "| mean normal force in contact (N) | " + " | ".join(fc) + " |",
              "| unsafe events | " + " | ".join(uns) + " |",
+             "| cells removed (%, all trials) | " + " | ".join(cleaned) + " |",
+             "| failed trials: stalled on / off the surface, unsafe | " + " | ".join(modes) + " |",
+             "| cells left by a failed trial (median) | " + " | ".join(left) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)
 

@@ -13,6 +13,17 @@ Per inference (paper Sections II-A, III):
    (u, v) chart, grown by ``contain_margin``, and mapped there: the tool stays on the surface
    the demonstrations covered; near-surface intents inside that hull are mapped on S. With
    ``contain`` off they are kept as predicted unless ``constrain_outside``.
+   With ``lift_force`` set, the policy's predicted normal force (its ``force`` channel, the
+   median over each intent and its two neighbours) tells a lift-off from a wipe: an intent
+   predicted with less than ``lift_force`` N leaves S by the tighter band ``lift_distance``
+   instead of ``free_distance``, so a demonstrated lift of a few cm between stains is executed
+   as a lift, while a hovering intent predicted with contact force stays on S.
+   With ``lift_time`` set, the tool stays off S at most that long: once ``lift_time`` s have
+   passed since it last touched (estimated normal force above ``touch_force``; the episode
+   start counts as a touch), every intent is put on S, as the paper's SCP constrains every
+   intent, until the tool touches again. A policy that hovers over a surface it takes for
+   clean is brought back onto it; a demonstrated lift between stains (at most 3.6 s on the
+   three tasks) is shorter than the 4 s the task files allow.
 2. Normal (``normal_source``): ``"prior"`` takes the tool axis of the orientation prior of
    eq. (weighted_orientation) at the mapped point (how the demonstrator held the tool against
    the surface), ``"surface"`` the normal of S(u, v); ``"auto"`` (default) is the prior when
@@ -79,7 +90,22 @@ class SCPConfig:
     touch_force: float = 1.0  # N, estimated normal force above which the tool counts as touching
     approach_speed: float | None = None  # m/s, fastest approach of the reference towards S within approach_band (None: no limit)
     approach_band: float = 0.04  # m above S
+    lift_force: float | None = None  # N; predicted force below it marks a lift-off intent (None: off)
+    lift_distance: tuple[float, float] = (0.008, 0.02)  # m, free-distance band of lift-off intents
+    lift_time: float | None = None  # s off S after which every intent is put on S (None: no limit)
     primitive: PrimitiveConfig = field(default_factory=PrimitiveConfig)
+
+    def validate(self, source: str) -> None:
+        from scp_wbc.config import ConfigError, check_range
+
+        for key in ("free_distance", "lift_distance"):
+            d0, d1 = getattr(self, key)
+            if not 0.0 <= d0 < d1:
+                raise ConfigError(f"{source}: key 'scp.{key}': expected 0 <= d0 < d1 (m), got [{d0}, {d1}]")
+        if self.lift_force is not None:
+            check_range(source, "scp.lift_force", self.lift_force, 0.0, None)
+        if self.lift_time is not None:
+            check_range(source, "scp.lift_time", self.lift_time, 0.1, None)
 
 
 class SurfaceCorrection:
@@ -248,10 +274,23 @@ class SCPMethod(Method):
         self._prev_map = None
         self.correction = SurfaceCorrection()
         self._n_reg = 0
+        self._last_touch = float(t)
+
+    def grounded(self, robot_state: RobotState, t: float) -> bool:
+        """Whether the next intents are all put on S: the tool has been off S for more than
+        ``lift_time`` s at time ``t`` (updates the time of the last touch)."""
+        if float(robot_state.force_normal) > self.config.touch_force:
+            self._last_touch = float(t)
+        lt = self.config.lift_time
+        return lt is not None and float(t) - getattr(self, "_last_touch", float(t)) > float(lt)
 
     # ------------------------------------------------------------------ mapping
-    def map_intents(self, positions: np.ndarray, quats: np.ndarray) -> dict[str, np.ndarray]:
-        """Intents (N,3)/(N,4) -> mapped positions, quats, normals, contact weight (1 on S)."""
+    def map_intents(self, positions: np.ndarray, quats: np.ndarray, force: np.ndarray | None = None,
+                    grounded: bool = False) -> dict[str, np.ndarray]:
+        """Intents (N,3)/(N,4) -> mapped positions, quats, normals, contact weight (1 on S).
+
+        ``force`` (N,): the intents' predicted normal force, N (used with ``lift_force``);
+        ``grounded``: put every intent on S, whatever its height (see ``lift_time``)."""
         cfg = self.config
         model = self.surface
         prior_q = None
@@ -266,6 +305,8 @@ class SCPMethod(Method):
             proj = model.project(positions)
             P, N, d = np.asarray(proj.point, float), np.asarray(proj.normal, float), np.asarray(proj.distance, float)
             inside = np.asarray(proj.in_domain, bool)
+        if grounded:
+            d = np.minimum(d, 0.0)  # every intent counts as on S
         if cfg.contain:
             P, N, inside = self._contain(positions, P, N, d, inside)
         src = self._normal_source()
@@ -280,7 +321,11 @@ class SCPMethod(Method):
         P, N = self.correction.apply(model, P, N, positions)
         d0, d1 = cfg.free_distance
         w_free = _smoothstep((d - d0) / max(d1 - d0, 1e-9))
-        if not cfg.constrain_outside:
+        lifting = self.lift_offs(None if grounded else force, len(d))
+        if np.any(lifting):
+            l0, l1 = cfg.lift_distance
+            w_free = np.where(lifting, np.maximum(w_free, _smoothstep((d - l0) / max(l1 - l0, 1e-9))), w_free)
+        if not cfg.constrain_outside and not grounded:
             # outside the demonstrated region S is an extrapolation: keep the intent there
             w_free = np.where(inside, w_free, 1.0)
         pos = P + (w_free * np.maximum(d, 0.0))[:, None] * N
@@ -301,7 +346,21 @@ class SCPMethod(Method):
         q = qt.slerp(q, qi, w_free)
         on_surface = 1.0 - w_free
         return {"positions": pos, "quats": qt.make_continuous(q), "normals": N,
-                "contact": on_surface, "distance": d}
+                "contact": on_surface, "distance": d, "lifting": lifting}
+
+    def lift_offs(self, force: np.ndarray | None, n: int) -> np.ndarray:
+        """Which of ``n`` intents are lift-offs by their predicted normal force (N,) N: the median
+        over each intent and its neighbours below ``lift_force``; none without a force or with
+        ``lift_force`` unset, and a non-finite force never counts as a lift."""
+        lf = self.config.lift_force
+        if lf is None or force is None:
+            return np.zeros(n, bool)
+        f = np.asarray(force, float).reshape(-1)
+        if len(f) != n:
+            raise MethodError(f"scp: {len(f)} predicted forces for {n} intents")
+        pad = np.concatenate([f[:1], f, f[-1:]])
+        med = np.median(np.stack([pad[:-2], pad[1:-1], pad[2:]]), axis=0)
+        return np.isfinite(med) & (med < float(lf))
 
     def _contain(self, positions: np.ndarray, P: np.ndarray, N: np.ndarray, d: np.ndarray, inside: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -409,21 +468,27 @@ class SCPMethod(Method):
         d = np.sum((positions - P) * Ns, axis=1)
         return d, Ns, np.asarray(pr.in_domain, bool)
 
-    def _contact_along(self, seg: Segment, ts: np.ndarray, w: np.ndarray, robot_state: RobotState
-                       ) -> np.ndarray:
+    def _contact_along(self, seg: Segment, ts: np.ndarray, w: np.ndarray, robot_state: RobotState,
+                       lifting: np.ndarray | None = None) -> np.ndarray:
         """Force-regulation flag (K,) of a segment; pushes the reference up to ``max_depth`` below S.
 
         On where the intents' contact weight ``w`` (K,) is above 1/2 and the reference is less
         than ``free_distance[1]`` above S, or the reference is within ``free_distance[0]`` above
         S (or below it); while the tool touches, on from the start until the reference first
-        rises ``free_distance[0]`` off S.
+        rises ``free_distance[0]`` off S. Where ``lifting`` (K,) bool, the lift-off band
+        ``lift_distance`` takes the place of ``free_distance``.
         """
         K = len(seg)
         sub = np.unique(np.concatenate([np.arange(0, K, 20), [K - 1]]))
         d, Ns, inside = self.reference_distance(seg.positions[sub])
         touching = float(robot_state.force_normal) > self.config.touch_force
         valid = (inside | touching) & (d > -_DEEPEST)
-        d_on = float(self.config.free_distance[0])
+        d_on = np.full(len(sub), float(self.config.free_distance[0]))
+        d_far = np.full(len(sub), float(self.config.free_distance[1]))
+        if lifting is not None and np.any(lifting):
+            ls = np.asarray(lifting, bool)[sub]
+            d_on = np.where(ls, float(self.config.lift_distance[0]), d_on)
+            d_far = np.where(ls, float(self.config.lift_distance[1]), d_far)
         # the reference never deeper than the tool's compression below S, and it approaches S
         # no faster than approach_speed (a touch-down, not an impact)
         ks = ts[sub]
@@ -438,7 +503,6 @@ class SCPMethod(Method):
             n_up /= np.maximum(np.linalg.norm(n_up, axis=1, keepdims=True), 1e-12)
             seg.positions = seg.positions + up[:, None] * n_up
             d = d + up[sub]
-        d_far = float(self.config.free_distance[1])
         near = np.interp(ts, ts[sub], (valid & (d < d_on)).astype(float)) > 0.5
         off = np.interp(ts, ts[sub], (valid & (d >= d_on)).astype(float)) > 0.5
         far = np.interp(ts, ts[sub], (valid & (d >= d_far)).astype(float)) > 0.5
@@ -471,7 +535,9 @@ class SCPMethod(Method):
         keep = intents.times > t + 1e-3
         if keep.sum() < 2:
             keep[-2:] = True
-        m = self.map_intents(intents.positions[keep], intents.quats[keep])
+        force = None if intents.force is None else np.asarray(intents.force, float)[keep]
+        grounded = self.grounded(robot_state, t)
+        m = self.map_intents(intents.positions[keep], intents.quats[keep], force, grounded)
         t1 = time.perf_counter()
         start = self.reference_state(t)
         seg = dmp_segment(intents.times[keep], m["positions"], m["quats"], t, start, self.dt, self.config.primitive)
@@ -483,10 +549,12 @@ class SCPMethod(Method):
         w = np.interp(ts, tk, m["contact"])
         N = np.stack([np.interp(ts, tk, m["normals"][:, i]) for i in range(3)], axis=1)
         seg.normals = N / np.linalg.norm(N, axis=1, keepdims=True)
-        seg.contact = self._contact_along(seg, ts, w, robot_state)
+        lifting = np.interp(ts, tk, m["lifting"].astype(float)) > 0.5 if np.any(m["lifting"]) else None
+        seg.contact = self._contact_along(seg, ts, w, robot_state, lifting)
         seg.force = np.where(seg.contact, self.force_ref, np.nan)
         seg.intents = intents
         seg.mapped_positions = m["positions"]
         seg.info["timing"] = {"mapping": t1 - t0, "dmp_fit": t2 - t1, "contact_frame": time.perf_counter() - t2}
         seg.info["correction"] = self.correction.coef.tolist()
+        seg.info["grounded"] = grounded
         return self.queue(seg)

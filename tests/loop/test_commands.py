@@ -131,6 +131,10 @@ def test_scp_settings_come_from_the_task_file_and_method_options():
     assert cfg.free_distance == (0.01, 0.05) and cfg.primitive.max_speed == 0.3
     assert sponge.scp.free_distance == (0.03, 0.06)  # the task's own config is left as it was
     assert method_config("dp", [], sponge) is None
+    assert (sponge.scp.lift_force, sponge.scp.lift_time, squeegee.scp.lift_time) == (2.0, 4.0, 4.0)
+    for bad in ("lift_time=-1", "lift_force=-2", "lift_distance=[0.02,0.01]"):
+        with pytest.raises(ConfigError, match=bad.split("=")[0]):
+            method_config("scp", [bad], sponge)
     with pytest.raises(ConfigError, match="free_distanc"):
         method_config("scp", ["free_distanc=[0.01,0.05]"], sponge)
     with pytest.raises(ConfigError, match="takes no options"):

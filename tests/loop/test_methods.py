@@ -150,6 +150,65 @@ def test_scp_keeps_force_regulation_through_a_lift_off_until_the_reference_is_of
     assert np.all(seg.contact[:release])
 
 
+def test_scp_lifts_where_the_policy_predicts_no_force_and_wipes_where_it_predicts_contact(plane_prior):
+    """Sponge band (intents within 3 cm of S go on S): 2.5 cm-high intents are a lift only when
+    the predicted normal force says so; a single low-force sample inside a wipe does not lift."""
+    from scp_wbc.methods.scp import SCPConfig
+
+    rs = _state((0.5, 0.0, 0.17))
+    z = {}
+    for label, force, lift in (("lift", 0.2, 2.0), ("wipe", 9.0, 2.0), ("off", 0.2, None)):
+        m = make_method("scp", prior=plane_prior, config=SCPConfig(free_distance=(0.03, 0.06), lift_force=lift))
+        m.reset(None, rs, 0.0)
+        it = _line_intents(z=0.175, speed=0.02)
+        it.force = np.full(len(it), force)
+        m.plan(it, rs, 0.05)
+        z[label] = m.reference(1.2).pose[2, 3] - 0.15
+        if label == "lift":
+            assert not m.reference(1.2).contact_active
+    assert z["lift"] > 0.02                      # kept at the predicted height
+    assert abs(z["wipe"]) < 0.008 and abs(z["off"]) < 0.008  # on S (pressed at most the tool's depth)
+    m = make_method("scp", prior=plane_prior, config=SCPConfig(lift_force=2.0))
+    f = np.full(16, 9.0)
+    f[5] = 0.0
+    assert not m.lift_offs(f, 16).any()         # one outlier: the median of three keeps it a wipe
+    f[5:8] = 0.0
+    assert m.lift_offs(f, 16)[5:8].all() and m.lift_offs(f, 16).sum() == 3
+    f[6] = np.nan
+    assert not m.lift_offs(np.full(16, np.nan), 16).any()
+    with pytest.raises(MethodError):
+        m.lift_offs(np.zeros(5), 16)
+
+
+def test_scp_brings_a_hovering_tool_back_onto_the_surface_after_lift_time(plane_prior):
+    """Intents 4 cm above S are kept in free space for lift_time s after the last touch; then
+    every intent goes on S until the tool touches again."""
+    from scp_wbc.methods.scp import SCPConfig
+
+    m = make_method("scp", prior=plane_prior, config=SCPConfig(lift_time=1.0))
+    rs = _state((0.5, 0.0, 0.19))
+    m.reset(None, rs, 0.0)
+
+    def plan(t_obs: float, force: float) -> tuple[float, float, bool]:
+        """(mapped intents' highest point, segment end height above S, grounded) in m."""
+        rs.force_normal = force
+        seg = m.plan(_line_intents(t_obs=t_obs, z=0.19, speed=0.02), rs, t_obs + 0.05)
+        return (float(seg.mapped_positions[:, 2].max() - 0.15), float(seg.positions[-1, 2] - 0.15),
+                bool(seg.info["grounded"]))
+
+    top, end, g = plan(0.0, 0.0)
+    assert top > 0.035 and end > 0.035 and not g  # within lift_time of the start: hovering allowed
+    top, end, g = plan(1.2, 0.0)
+    assert g and abs(top) < 1e-3 and end < 0.03    # 1.25 s without a touch: every intent on S, descending
+    assert m.reference(1.2 + 1.6).contact_active
+    top, end, g = plan(3.0, 9.0)
+    assert top > 0.035 and not g                  # it touched: the lift is the policy's again
+    off = make_method("scp", prior=plane_prior)    # lift_time unset: hovers as long as the policy does
+    off.reset(None, _state((0.5, 0.0, 0.19)), 0.0)
+    seg = off.plan(_line_intents(t_obs=30.0, z=0.19, speed=0.02), _state((0.5, 0.0, 0.19)), 30.05)
+    assert seg.mapped_positions[:, 2].min() - 0.15 > 0.035
+
+
 def test_scp_never_sends_the_reference_deep_below_the_surface(plane_prior):
     """Intents 3 cm below S outside the demonstrated region: reference held within max_depth."""
     m = make_method("scp", prior=plane_prior)

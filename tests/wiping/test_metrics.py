@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from scp_wbc.eval.log import RunLog, RunLogError
-from scp_wbc.eval.metrics import (aggregate, awt, contact_loss_fraction, curvature_profile, peak_force, sae,
-                                  success, trial_metrics, acceleration_profile)
+from scp_wbc.eval.metrics import (aggregate, awt, contact_loss_fraction, curvature_profile, failure_mode,
+                                  last_removal_time, peak_force, sae, success, trial_metrics, acceleration_profile)
 
 
 def make_log(T=121, dt=1 / 120, **over):
@@ -96,6 +96,28 @@ def test_aggregate_over_groups():
     assert s["trials"] == 4 and s["groups"] == 2
 
 
+def test_failure_mode_splits_stalls_by_contact_after_the_last_removal():
+    T = 121
+    t = np.arange(T) / 120
+    left = np.where(t < 0.25, 8, 3).astype(int)         # 5 cells go at 0.25 s, 3 stay
+    on = t >= 0.25                                       # then the tool stays on the surface
+    stalled_on = make_log(stains_remaining=left, in_contact=on, meta={"time_budget": 1.0, "n_cells": 8})
+    assert last_removal_time(stalled_on) == pytest.approx(t[np.argmax(t >= 0.25)])
+    assert failure_mode(stalled_on) == "stalled_on_surface"
+    # in contact while wiping, lifted for the rest: off the surface, however long it touched before
+    lifted = make_log(stains_remaining=left, in_contact=t < 0.3)
+    assert failure_mode(lifted) == "stalled_off_surface"
+    unsafe = make_log(stains_remaining=left, in_contact=on, events=[{"kind": "over_force", "time": 0.5, "detail": ""}])
+    assert failure_mode(unsafe) == "unsafe"
+    assert failure_mode(make_log(stains_remaining=np.where(t < 0.5, 4, 0).astype(int))) == ""
+    m = trial_metrics(stalled_on)
+    assert (m.cells_initial, m.cells_left, m.failure) == (8, 3, "stalled_on_surface")
+    s = aggregate([[m, trial_metrics(lifted)], [trial_metrics(make_log(stains_remaining=np.where(t < 0.5, 8, 0)))]])
+    assert s["failures"] == {"unsafe": 0, "stalled_on_surface": 1, "stalled_off_surface": 1}
+    assert s["cells_left_median"] == pytest.approx(3.0)
+    assert s["cleaned_fraction"] == pytest.approx((5 / 8 + 5 / 8 + 1.0) / 3)
+
+
 def test_run_log_roundtrip_and_shape_check(tmp_path):
     log = make_log(events=[{"kind": "over_force", "time": 1.0, "detail": "x"}], meta={"task": "wb", "time_budget": 3.0})
     p = log.save(tmp_path / "a.npz")
@@ -137,3 +159,27 @@ def test_report_measures_position_sae_from_the_pressed_depth(tmp_path):
     assert force == pytest.approx(6.0)
     assert sae == pytest.approx(0.5 * 1e3 * (depth - 0.001))  # (0 + |depth - 1 mm|) / 2
     assert contact_stats(tmp_path / "none", depth) == (None, None)
+
+
+def test_report_failure_rows_come_from_the_record_or_else_from_a_complete_set_of_logs(tmp_path):
+    from scp_wbc.eval.report import failure_stats, task_table
+
+    T = 121
+    t = np.arange(T) / 120
+    left = np.where(t < 0.25, 10, 4).astype(int)
+    make_log(stains_remaining=left, in_contact=t >= 0.2, meta={"time_budget": 1.0, "n_cells": 10}
+             ).save(tmp_path / "logs" / "g0_t0.npz")
+    make_log(stains_remaining=np.where(t < 0.5, 10, 0).astype(int), meta={"time_budget": 1.0, "n_cells": 10}
+             ).save(tmp_path / "logs" / "g0_t1.npz")
+    old = {"task": "whiteboard", "method": "scp", "trials": 2, "success_mean": 0.5}  # written before the fields
+    share, modes, med = failure_stats(tmp_path, old)
+    assert share == pytest.approx((0.6 + 1.0) / 2) and med == pytest.approx(4.0)
+    assert modes == {"unsafe": 0, "stalled_on_surface": 1, "stalled_off_surface": 0}
+    # a log missing: no rows rather than rows over a part of the trials
+    assert failure_stats(tmp_path, dict(old, trials=3)) == (None, None, None)
+    new = dict(old, cleaned_fraction=0.25, failures={"stalled_off_surface": 2}, cells_left_median=7.0)
+    assert failure_stats(tmp_path, new) == (0.25, {"stalled_off_surface": 2}, 7.0)
+    md = task_table("whiteboard", {"scp": (tmp_path, new)})
+    assert "| cells removed (%, all trials) | 25.0 |" in md
+    assert "| failed trials: stalled on / off the surface, unsafe | 0 / 2 / 0 |" in md
+    assert "| cells left by a failed trial (median) | 7 |" in md
