@@ -276,7 +276,7 @@ class SCPMethod(Method):
         self._n_reg = 0
         self._last_touch = float(t)
 
-    def grounded(self, robot_state: RobotState, t: float) -> bool:
+    def _grounded(self, robot_state: RobotState, t: float) -> bool:
         """Whether the next intents are all put on S: the tool has been off S for more than
         ``lift_time`` s at time ``t`` (updates the time of the last touch)."""
         if float(robot_state.force_normal) > self.config.touch_force:
@@ -536,7 +536,7 @@ class SCPMethod(Method):
         if keep.sum() < 2:
             keep[-2:] = True
         force = None if intents.force is None else np.asarray(intents.force, float)[keep]
-        grounded = self.grounded(robot_state, t)
+        grounded = self._grounded(robot_state, t)
         m = self.map_intents(intents.positions[keep], intents.quats[keep], force, grounded)
         t1 = time.perf_counter()
         start = self.reference_state(t)
