@@ -174,7 +174,8 @@ def test_scp_lifts_where_the_policy_predicts_no_force_and_wipes_where_it_predict
     assert not m.lift_offs(f, 16).any()         # one outlier: the median of three keeps it a wipe
     f[5:8] = 0.0
     assert m.lift_offs(f, 16)[5:8].all() and m.lift_offs(f, 16).sum() == 3
-    f[6] = np.nan
+    f[6] = np.nan                                # a NaN from the policy never counts as a lift
+    assert not m.lift_offs(f, 16).any()
     assert not m.lift_offs(np.full(16, np.nan), 16).any()
     with pytest.raises(MethodError):
         m.lift_offs(np.zeros(5), 16)
