@@ -244,12 +244,15 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
     trials' in-contact means; ``peak_acc`` the mean over trials of each trial's peak;
     ``failures``: failed trials per failure mode; ``cells_left_median``: median stained cells left
     by the failed trials; ``cleaned_fraction``: mean over trials of the share of cells removed
-    (the last three only over trials that recorded them).
+    (the last three ``None`` unless every trial recorded them).
     """
     rates = [float(np.mean([m.success for m in g])) for g in groups if len(g)]
     flat = [m for g in groups for m in g]
-    failed = [m for m in flat if not m.success and m.failure]
-    recorded = [m for m in flat if m.cells_initial and m.cells_left is not None]
+    # the failure figures only when every trial recorded them (a resumed evaluation may mix
+    # trials written before the fields existed): None rather than figures over a part
+    complete = bool(flat) and all(m.failure is not None and m.cells_left is not None for m in flat)
+    failed = [m for m in flat if not m.success and m.failure] if complete else []
+    recorded = [m for m in flat if m.cells_initial] if complete else []
     return {
         "success_mean": float(np.mean(rates)) if rates else 0.0,
         "success_std": float(np.std(rates)) if rates else 0.0,
@@ -262,9 +265,9 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
         "peak_force": _nanmean([m.peak_force for m in flat]),
         "clean_time": _nanmean([m.clean_time for m in flat if m.success]),
         "unsafe_events": int(sum(m.unsafe_events for m in flat)),
-        "failures": {k: sum(m.failure == k for m in failed) for k in FAILURE_MODES} if failed else {},
-        "cells_left_median": float(np.median([m.cells_left for m in failed if m.cells_left is not None]))
-        if any(m.cells_left is not None for m in failed) else None,
+        "failures": ({k: sum(m.failure == k for m in failed) for k in FAILURE_MODES} if failed else {})
+        if complete else None,
+        "cells_left_median": float(np.median([m.cells_left for m in failed])) if failed else None,
         "cleaned_fraction": float(np.mean([1.0 - m.cells_left / m.cells_initial for m in recorded]))
         if recorded else None,
         "trials": len(flat),

@@ -183,3 +183,13 @@ def test_report_failure_rows_come_from_the_record_or_else_from_a_complete_set_of
     assert "| cells removed (%, all trials) | 25.0 |" in md
     assert "| failed trials: stalled on / off the surface, unsafe | 0 / 2 / 0 |" in md
     assert "| cells left by a failed trial (median) | 7 |" in md
+
+
+def test_aggregate_gives_no_failure_figures_over_a_part_of_the_trials():
+    T = 121
+    new = trial_metrics(make_log(stains_remaining=np.full(T, 3)))
+    old = trial_metrics(make_log(stains_remaining=np.full(T, 3)))
+    old.cells_initial = old.cells_left = old.failure = None  # a trial line written before the fields
+    s = aggregate([[new, old]])
+    assert s["failures"] is None and s["cleaned_fraction"] is None and s["cells_left_median"] is None
+    assert aggregate([[new, new]])["failures"] == {"unsafe": 0, "stalled_on_surface": 0, "stalled_off_surface": 2}
