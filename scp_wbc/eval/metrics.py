@@ -182,6 +182,39 @@ def failure_mode(log: RunLog, contact_share: float = 0.5) -> str:
     return "stalled_on_surface" if c.size and float(c.mean()) >= contact_share else "stalled_off_surface"
 
 
+@dataclass
+class TrialOutcome:
+    """How a trial ended: success, stained cells at the start and at the end, failure mode."""
+
+    success: bool
+    cells_initial: int
+    cells_left: int
+    failure: str
+
+
+def trial_outcome(log: RunLog) -> TrialOutcome:
+    """The :class:`TrialOutcome` of one run log (a log without samples removed nothing)."""
+    n0 = int(log.meta.get("n_cells", log.stains_remaining[0] if log.n_samples else 0))
+    n1 = int(log.stains_remaining[-1]) if log.n_samples else n0
+    return TrialOutcome(success(log), n0, n1, failure_mode(log))
+
+
+def failure_summary(trials: Sequence[Any]) -> dict[str, Any]:
+    """``failures`` (failed trials per failure mode), ``cells_left_median`` (median stained cells
+    left by the failed trials) and ``cleaned_fraction`` (mean share of cells removed) over trials
+    carrying ``success``, ``failure``, ``cells_initial`` and ``cells_left`` (:class:`TrialOutcome`
+    or :class:`TrialMetrics`); all ``None`` unless every trial recorded them (a resumed
+    evaluation may mix trials written before the fields existed)."""
+    if not trials or any(m.failure is None or m.cells_left is None for m in trials):
+        return {"failures": None, "cells_left_median": None, "cleaned_fraction": None}
+    failed = [m for m in trials if not m.success and m.failure]
+    recorded = [m for m in trials if m.cells_initial]
+    return {"failures": {k: sum(m.failure == k for m in failed) for k in FAILURE_MODES} if failed else {},
+            "cells_left_median": float(np.median([m.cells_left for m in failed])) if failed else None,
+            "cleaned_fraction": float(np.mean([1.0 - m.cells_left / m.cells_initial for m in recorded]))
+            if recorded else None}
+
+
 def peak_force(log: RunLog) -> float:
     """Maximum ground-truth normal force, N."""
     f = np.asarray(log.force_gt, float)
@@ -219,6 +252,7 @@ def trial_metrics(log: RunLog) -> TrialMetrics:
     sp, so = sae(log)
     _, acc = acceleration_profile(log)
     _, k = curvature_profile(log)
+    out = trial_outcome(log)
     return TrialMetrics(
         success=success(log), wipe_times=wipe_times(log), clean_time=clean_time(log),
         sae_pos_mm=sp.mean, sae_pos_max_mm=sp.max, sae_ori_deg=so.mean, sae_ori_max_deg=so.max,
@@ -226,8 +260,7 @@ def trial_metrics(log: RunLog) -> TrialMetrics:
         curvature_mean=float(k.mean()) if k.size else float("nan"),
         curvature_p95=float(np.percentile(k, 95)) if k.size else float("nan"),
         contact_loss=contact_loss_fraction(log), peak_force=peak_force(log), unsafe_events=len(log.events),
-        cells_initial=int(log.meta.get("n_cells", log.stains_remaining[0] if log.n_samples else 0)),
-        cells_left=int(log.stains_remaining[-1]) if log.n_samples else 0, failure=failure_mode(log))
+        cells_initial=out.cells_initial, cells_left=out.cells_left, failure=out.failure)
 
 
 def _nanmean(xs: Sequence[float]) -> float | None:
@@ -242,17 +275,10 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
     ``success_mean`` / ``success_std``: mean and std over groups of the per-group success rate;
     ``awt``: mean wipe times over successful trials (``None`` if none); SAE means are over all
     trials' in-contact means; ``peak_acc`` the mean over trials of each trial's peak;
-    ``failures``: failed trials per failure mode; ``cells_left_median``: median stained cells left
-    by the failed trials; ``cleaned_fraction``: mean over trials of the share of cells removed
-    (the last three ``None`` unless every trial recorded them).
+    ``failures``, ``cells_left_median``, ``cleaned_fraction``: see :func:`failure_summary`.
     """
     rates = [float(np.mean([m.success for m in g])) for g in groups if len(g)]
     flat = [m for g in groups for m in g]
-    # the failure figures only when every trial recorded them (a resumed evaluation may mix
-    # trials written before the fields existed): None rather than figures over a part
-    complete = bool(flat) and all(m.failure is not None and m.cells_left is not None for m in flat)
-    failed = [m for m in flat if not m.success and m.failure] if complete else []
-    recorded = [m for m in flat if m.cells_initial] if complete else []
     return {
         "success_mean": float(np.mean(rates)) if rates else 0.0,
         "success_std": float(np.std(rates)) if rates else 0.0,
@@ -265,11 +291,7 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
         "peak_force": _nanmean([m.peak_force for m in flat]),
         "clean_time": _nanmean([m.clean_time for m in flat if m.success]),
         "unsafe_events": int(sum(m.unsafe_events for m in flat)),
-        "failures": ({k: sum(m.failure == k for m in failed) for k in FAILURE_MODES} if failed else {})
-        if complete else None,
-        "cells_left_median": float(np.median([m.cells_left for m in failed])) if failed else None,
-        "cleaned_fraction": float(np.mean([1.0 - m.cells_left / m.cells_initial for m in recorded]))
-        if recorded else None,
+        **failure_summary(flat),
         "trials": len(flat),
         "groups": len(rates),
     }

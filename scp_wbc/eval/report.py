@@ -113,27 +113,17 @@ def failure_stats(d: Path, r: dict[str, Any]) -> tuple[float | None, dict[str, i
     if r.get("cleaned_fraction") is not None:
         return r["cleaned_fraction"], dict(r.get("failures") or {}), r.get("cells_left_median")
     from scp_wbc.eval.log import RunLog
-    from scp_wbc.eval.metrics import FAILURE_MODES, failure_mode
+    from scp_wbc.eval.metrics import failure_summary, trial_outcome
 
     files = sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []
     if not files or len(files) < int(r.get("trials") or 0):
         return None, None, None
-    shares, modes, left = [], dict.fromkeys(FAILURE_MODES, 0), []
-    for f in files:
-        try:
-            log = RunLog.load(f)
-        except Exception:  # noqa: BLE001 - a damaged log: the rows stay empty rather than wrong
-            return None, None, None
-        n0 = int(log.meta.get("n_cells", log.stains_remaining[0] if log.n_samples else 0))
-        n1 = int(log.stains_remaining[-1]) if log.n_samples else n0
-        if n0:
-            shares.append(1.0 - n1 / n0)
-        mode = failure_mode(log)
-        if mode:
-            modes[mode] += 1
-            left.append(n1)
-    return (float(np.mean(shares)) if shares else None, modes if left else {},
-            float(np.median(left)) if left else None)
+    try:
+        outcomes = [trial_outcome(RunLog.load(f)) for f in files]
+    except Exception:  # noqa: BLE001 - a damaged log: the rows stay empty rather than wrong
+        return None, None, None
+    s = failure_summary(outcomes)
+    return s["cleaned_fraction"], s["failures"], s["cells_left_median"]
 
 
 def _modes(m: dict[str, int] | None) -> str:

@@ -246,6 +246,7 @@ class SCPMethod(Method):
         self._n_reg = 0
         self._prev_map: Any = None
         self._hull: Any = None  # convex hull of the demonstrated region, built on first use
+        self._last_touch = 0.0  # s, when the tool last touched (or the episode started)
         if self.config.use_mapper:
             from scp_wbc.mapping import MappingConfig, SimilarityMapper
 
@@ -282,7 +283,7 @@ class SCPMethod(Method):
         if float(robot_state.force_normal) > self.config.touch_force:
             self._last_touch = float(t)
         lt = self.config.lift_time
-        return lt is not None and float(t) - getattr(self, "_last_touch", float(t)) > float(lt)
+        return lt is not None and float(t) - self._last_touch > float(lt)
 
     # ------------------------------------------------------------------ mapping
     def map_intents(self, positions: np.ndarray, quats: np.ndarray, force: np.ndarray | None = None,
