@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from scp_wbc.config import ConfigError
 
 
@@ -31,7 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Without arguments: list tasks/*.yaml. 'tasks check TASK' loads a task file strictly, "
                     "builds its surface and checks by IK that the robot (--robot) reaches its approach pose "
                     "and the surface region with the task's tool, then reports how much of each camera's "
-                    "image the surface covers (WARN under 15 %). Exit 1 if a check FAILs, 2 on bad input.")
+                    "image the surface covers (WARN under 15 %) and, with --demos, how much of the surface each camera "
+                    "sees past the arm over the demonstrations' configurations. Exit 1 if a check FAILs, 2 on bad input.")
     t.set_defaults(func=_list_tasks)
     tsub = t.add_subparsers(dest="tasks_command", metavar="ACTION")
     tc = tsub.add_parser("check", help="validate a task file and its reachability",
@@ -44,6 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     tc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     tc.add_argument("--no-cameras", action="store_true",
                     help="skip the camera report (how much of each image the surface covers)")
+    tc.add_argument("--demos", default=None, metavar="D.zarr",
+                    help="also report, per camera, how much of the surface the arm and tool leave in view "
+                         "over the robot configurations of these demonstrations (WARN under 50 %% at the "
+                         "10th percentile)")
+    tc.add_argument("--poses", type=_positive_int, default=40,
+                    help="configurations sampled evenly from --demos (default 40)")
     tc.set_defaults(func=_check_task)
 
 
@@ -150,11 +159,51 @@ def _check_task(args: argparse.Namespace) -> int:
     lines.append(reach)
     if reach.passed and not args.no_cameras:
         lines += _camera_lines(robot, task)
+        if args.demos:
+            lines += _visibility_lines(robot, task, args.demos, args.poses)
     return _report(f"task '{task.name}' with robot '{robot.name}'", lines)
 
 
 #: a camera that shows the surface on less of its image than this gets a warning
 MIN_SURFACE_FRACTION = 0.15
+
+
+#: a camera that sees less of the surface than this past the arm on a tenth of the poses gets a warning
+MIN_VISIBLE_SHARE = 0.5
+
+
+def _visibility_lines(robot, task, demos: str, poses: int) -> list:
+    """One line per camera: the share of the surface it sees past the arm and the tool, over
+    ``poses`` configurations taken evenly from the demonstrations ``demos`` (the views the policy
+    is trained on)."""
+    from scp_wbc.data.replay_buffer import ReplayBuffer
+    from scp_wbc.expert.episode import prepare_robot_and_plant
+    from scp_wbc.robot.check import CheckLine
+    from scp_wbc.sim.cameras import surface_visibility
+
+    buf = ReplayBuffer.open(demos)
+    q = buf.read_low_dim("joint_pos")
+    if q.ndim != 2 or q.shape[1] != robot.n or not len(q):
+        raise ConfigError(f"{demos}: joint_pos of shape {q.shape} does not fit robot '{robot.name}' ({robot.n} joints)")
+    q = q[np.linspace(0, len(q) - 1, min(poses, len(q))).round().astype(int)]
+    plant = prepare_robot_and_plant(robot, task, 0, render=True)
+    try:
+        share = surface_visibility(plant, q)
+    finally:
+        plant.close()
+    lines = []
+    for c, v in share.items():
+        seen = v[np.isfinite(v)]
+        if not len(seen):
+            lines.append(CheckLine(f"camera {c} past the arm", False, f"the surface is out of view on all {len(v)} "
+                                   "demonstrated configurations", warn_only=True))
+            continue
+        p10 = float(np.percentile(seen, 10))
+        away = f"; the surface out of view on {len(v) - len(seen)}" if len(seen) < len(v) else ""
+        lines.append(CheckLine(f"camera {c} past the arm", p10 >= MIN_VISIBLE_SHARE,
+                               f"sees {100 * seen.mean():.0f} % of the surface on average over {len(v)} demonstrated "
+                               f"configurations, {100 * p10:.0f} % or less on a tenth of them{away}", warn_only=True))
+    return lines
 
 
 def _camera_lines(robot, task) -> list:

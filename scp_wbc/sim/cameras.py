@@ -106,15 +106,7 @@ def camera_views(plant, q: np.ndarray, cell_size: float, grid: int = 15) -> list
     set of surface points. ``cell_size``: stain cell side (m).
     """
     plant.reset(np.asarray(q, float))
-    base = plant.stain_texture()
-    marker = np.empty_like(base)
-    marker[...] = (255, 0, 255)
-    before = {c: plant.render(c).astype(np.int16) for c in plant.camera_names}
-    plant.set_stain_texture(marker)
-    try:
-        after = {c: plant.render(c).astype(np.int16) for c in plant.camera_names}
-    finally:
-        plant.set_stain_texture(base)
+    shown = _surface_pixels(plant)
     a, b = plant.surface.size
     xs, ys = np.meshgrid(np.linspace(-0.45 * a, 0.45 * a, grid), np.linspace(-0.45 * b, 0.45 * b, grid))
     xs, ys = xs.ravel(), ys.ravel()
@@ -122,8 +114,8 @@ def camera_views(plant, q: np.ndarray, cell_size: float, grid: int = 15) -> list
     corners = [plant.surface.point(xs + dx, ys + dy) for dx, dy in ((-hc, -hc), (hc, -hc), (hc, hc), (-hc, hc))]
     out = []
     for c in plant.camera_names:
-        h, w = before[c].shape[:2]
-        n = int((np.abs(after[c] - before[c]).sum(-1) > 60).sum())
+        h, w = shown[c].shape
+        n = int(shown[c].sum())
         cam = mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_CAMERA, c)
         proj = [_project(plant.model, plant.data, cam, p, (h, w)) for p in corners]
         uv = np.stack([p[0] for p in proj], axis=1)                      # (N, 4, 2)
@@ -134,3 +126,58 @@ def camera_views(plant, q: np.ndarray, cell_size: float, grid: int = 15) -> list
         width = float(np.median(np.sqrt(area[inside]))) if inside.any() else float("nan")
         out.append(CameraView(c, (h, w), n, n / float(h * w), width))
     return out
+
+
+def _surface_pixels(plant) -> dict[str, np.ndarray]:
+    """Per camera, the (H, W) mask of pixels that show the surface: those that change when the
+    surface texture is painted a marker colour (the texture is restored afterwards)."""
+    base = plant.stain_texture()
+    marker = np.empty_like(base)
+    marker[...] = (255, 0, 255)
+    before = {c: plant.render(c).astype(np.int16) for c in plant.camera_names}
+    plant.set_stain_texture(marker)
+    try:
+        after = {c: plant.render(c).astype(np.int16) for c in plant.camera_names}
+    finally:
+        plant.set_stain_texture(base)
+    return {c: np.abs(after[c] - before[c]).sum(-1) > 60 for c in plant.camera_names}
+
+
+def _robot_geoms(plant) -> np.ndarray:
+    """Ids of the geoms of the arm, its flange and the tool (every body below the robot's)."""
+    m = plant.model
+    own = {m.body(b).id for b in plant.info.robot_bodies if b}
+    below = np.zeros(m.nbody, bool)
+    for b in range(1, m.nbody):                      # a parent's id is below its children's
+        below[b] = b in own or below[m.body_parentid[b]]
+    return np.flatnonzero(below[m.geom_bodyid])
+
+
+def surface_visibility(plant, qs: np.ndarray) -> dict[str, np.ndarray]:
+    """Share of the surface each fixed or wrist camera sees past the arm and the tool, per robot
+    configuration.
+
+    For each row of ``qs`` (K, n) rad, a camera's value is the number of its pixels that show the
+    surface with the robot drawn, over the number that show it with the robot's geoms hidden (1 =
+    nothing hidden; the wrist camera always loses the part its own tool covers; ``nan`` where the
+    surface is out of the camera's view even without the robot). The model is restored; the
+    plant is left reset at the last configuration. Returns {camera: (K,) array in [0, 1]}.
+    """
+    m = plant.model
+    geoms = _robot_geoms(plant)
+    rgba, matid = m.geom_rgba.copy(), m.geom_matid.copy()
+    out: dict[str, list[float]] = {c: [] for c in plant.camera_names}
+    try:
+        for q in np.atleast_2d(np.asarray(qs, float)):
+            plant.reset(q)
+            seen = _surface_pixels(plant)
+            m.geom_rgba[geoms, 3] = 0.0               # alpha 0: MuJoCo does not draw the geom
+            m.geom_matid[geoms] = -1
+            whole = _surface_pixels(plant)
+            m.geom_rgba[:], m.geom_matid[:] = rgba, matid
+            for c in out:
+                n = int(whole[c].sum())
+                out[c].append(float((seen[c] & whole[c]).sum()) / n if n else float("nan"))
+    finally:
+        m.geom_rgba[:], m.geom_matid[:] = rgba, matid
+    return {c: np.asarray(v) for c, v in out.items()}

@@ -152,3 +152,34 @@ def test_robots_check_with_a_moved_base(tmp_path, capsys):
     rc, out, _ = run(capsys, "robots", "check", str(yaml), "--samples", "3", "--no-tasks")
     assert rc == 0, out
     assert "PASS  fk:" in out and "PASS  gravity:" in out
+
+
+def test_tasks_check_reports_what_the_arm_hides_over_demonstrations(tmp_path, capsys):
+    import numpy as np
+
+    from scp_wbc.data import ReplayBuffer, demos_schema
+    from scp_wbc.data.synthetic import synthetic_episode, write_synthetic_dataset
+    from scp_wbc.expert.episode import start_configuration
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.task import load_task
+
+    # one short episode whose joints sweep from the whiteboard's start configuration
+    ep = synthetic_episode(np.random.default_rng(0), duration=1.0, image_size=(16, 16), camera_names=("wrist",))
+    q0 = start_configuration(load_robot("iiwa14"), load_task("whiteboard"))
+    ep["low_dim"]["joint_pos"] = (q0 + 0.2 * ep["low_dim"]["joint_pos"]).astype(np.float32)
+    attrs = {"task": "whiteboard", "robot": "iiwa14", "camera_names": ["wrist"], "image_size": [16, 16],
+             "low_dim_hz": 120, "image_hz": 10}
+    ReplayBuffer.create(tmp_path / "d.zarr", attrs, demos_schema(7, ("wrist",), (16, 16))).append_episode(**ep)
+    rc, out, _ = run(capsys, "tasks", "check", "whiteboard", "--grid", "2", "--demos", str(tmp_path / "d.zarr"),
+                     "--poses", "3")
+    assert rc == 0, out
+    lines = [line for line in out.splitlines() if "past the arm" in line]
+    assert [line.split("camera ")[1].split(" past")[0] for line in lines] == ["wrist", "front", "side"]
+    for line in lines:
+        mean = float(line.split("sees ")[1].split(" %")[0])
+        assert 0 < mean <= 100 and "over 3 demonstrated configurations" in line
+    rc, _, err = run(capsys, "tasks", "check", "whiteboard", "--grid", "2", "--demos", str(tmp_path / "none.zarr"))
+    assert rc == 2 and "no replay buffer" in err
+    write_synthetic_dataset(tmp_path / "six.zarr", n_episodes=1, duration=1.0, image_size=(16, 16), n_joints=6)
+    rc, _, err = run(capsys, "tasks", "check", "whiteboard", "--grid", "2", "--demos", str(tmp_path / "six.zarr"))
+    assert rc == 2 and "does not fit robot 'iiwa14' (7 joints)" in err

@@ -308,3 +308,26 @@ def test_a_users_cad_mesh_becomes_the_collision_surface(iiwa, tmp_path):
         assert geomid[0] == m.geom("surface_collision").id
         assert dist == pytest.approx(0.1, abs=1e-3)
     assert plant.render("side").std() > 5.0
+
+
+def test_surface_visibility_counts_what_the_arm_hides_and_restores_the_model(iiwa, whiteboard):
+    from scp_wbc.sim.cameras import surface_visibility
+
+    plant = Plant(iiwa, whiteboard, render_size=(64, 64))
+    qs = np.array([ik(iiwa, tool_target_on_surface(plant.surface, x, y, 0.08), iiwa.q_home)
+                   for x, y in ((0.0, 0.1), (0.1, -0.1))])
+    plant.reset(qs[1])
+    drawn = {c: plant.render(c) for c in plant.camera_names}
+    rgba = plant.model.geom_rgba.copy()
+    share = surface_visibility(plant, qs)
+    assert set(share) == {"wrist", "front", "side"}
+    for v in share.values():
+        assert v.shape == (2,) and np.all((v > 0.0) & (v <= 1.0))
+    # with the sponge down near the board's far edge the arm stands between the front camera and
+    # the board, not between the side camera and it; the wrist camera never sees past its tool
+    assert share["front"][0] < 0.75 < 0.9 < share["side"][0]
+    assert np.all(share["wrist"] < 0.95)
+    # the robot is drawn again: same colours, same images at the last configuration
+    assert np.array_equal(plant.model.geom_rgba, rgba)
+    assert all(np.array_equal(plant.render(c), drawn[c]) for c in plant.camera_names)
+    plant.close()
