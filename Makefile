@@ -33,12 +33,13 @@ clean-venv:
 # ---------------------------------------------------------------------------------------------
 # Committed checkpoints and results (heavy; hours on 2 CPU cores). The defaults are the values the
 # committed files were made with (100 demonstrations and 4000 training steps per task); the
-# paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages ("2000 6000": each
+# paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. The free-form policy sees the front camera
+# beside the wrist one, the other two the side camera (the cpu preset's), as measured best per task. STEPS may list stages ("2000 6000": each
 # later one resumes the previous with its own cosine schedule).
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?= 100
 STEPS    ?= 4000
-GROUPS   ?= 3
+GROUPS   ?= 5
 TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
 SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
@@ -53,7 +54,8 @@ demos: $(STAMP)
 checkpoints: $(STAMP)
 	for t in $(TASKS); do \
 	  for s in $(STEPS); do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
-	    --override train.ckpt_every=250 --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
+	    --override train.ckpt_every=250 --override "encoder.cameras=$$(case $$t in freeform) echo '[wrist, front]';; \
+	    *) echo '[wrist, side]';; esac)" --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 

@@ -48,7 +48,8 @@ def main() -> None:
     if data is None:
         tmp = tempfile.TemporaryDirectory()
         data = Path(tmp.name) / "synthetic.zarr"
-        write_synthetic_dataset(data, n_episodes=6, seed=args.seed, image_size=(32, 32), duration=4.0)
+        write_synthetic_dataset(data, n_episodes=6, seed=args.seed, image_size=(32, 32), duration=4.0,
+                                camera_names=tuple(preset("cpu").encoder.cameras))
         print(f"wrote 6 synthetic demonstrations to {data}")
     else:  # train on the buffer's own image size and cameras
         rb = ReplayBuffer.open(data, "r")

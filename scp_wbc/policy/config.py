@@ -30,7 +30,7 @@ class EncoderConfig:
     ``width``: channels of the first ResNet-18 stage (64 = standard ResNet-18).
     """
 
-    cameras: list[str] = field(default_factory=lambda: ["wrist", "front"])
+    cameras: list[str] = field(default_factory=lambda: ["wrist", "side"])
     image_size: tuple[int, int] = (96, 96)
     crop: tuple[int, int] = (84, 84)
     width: int = 16
@@ -181,6 +181,12 @@ class PolicyConfig:
 def cpu_config() -> PolicyConfig:
     """Small preset for CPU training (2 cameras, 84x84 crops from 96x96, ResNet-18 width 16,
     two-level U-Net 64-128).
+
+    Its cameras are ``wrist`` and ``side``: of the two fixed cameras, ``side`` sees more of the
+    surface past the arm over the demonstrations (89-90 % on average against 71-83 % for
+    ``front``, which looks over the robot's shoulder; ``scp-wbc tasks check T --demos D``), and
+    policies trained with it did better in closed loop on the whiteboard and the windscreen.
+    On the free-form surface the ``front`` camera did better (``encoder.cameras=[wrist, front]``).
 
     Its short schedule (2000 steps) uses lr 1e-3 and predicts the clean action sequence
     (``prediction_type: sample``): with a few hundred CPU steps, epsilon prediction had not yet
