@@ -33,9 +33,10 @@ clean-venv:
 # ---------------------------------------------------------------------------------------------
 # Committed checkpoints and results (heavy; hours on 2 CPU cores). The defaults are the values the
 # committed files were made with (100 demonstrations and 4000 training steps per task); the
-# paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. The free-form policy sees the front camera
-# beside the wrist one, the other two the side camera (the cpu preset's), as measured best per task. STEPS may list stages ("2000 6000": each
-# later one resumes the previous with its own cosine schedule).
+# paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages ("2000 6000": each
+# later one resumes the previous with its own cosine schedule). The free-form policy sees the
+# front camera beside the wrist one, the other two the side camera (the cpu preset's): the
+# choice that did best in closed loop on each task (results/README.md).
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?= 100
 STEPS    ?= 4000

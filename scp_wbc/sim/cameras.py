@@ -148,7 +148,7 @@ def _robot_geoms(plant) -> np.ndarray:
     m = plant.model
     own = {m.body(b).id for b in plant.info.robot_bodies if b}
     below = np.zeros(m.nbody, bool)
-    for b in range(1, m.nbody):                      # a parent's id is below its children's
+    for b in range(1, m.nbody):                      # MuJoCo numbers a parent before its children
         below[b] = b in own or below[m.body_parentid[b]]
     return np.flatnonzero(below[m.geom_bodyid])
 

@@ -14,7 +14,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 torch.set_num_threads(1)
 
 TINY = [
-    "encoder.cameras=[wrist,front]", "encoder.image_size=[16,16]", "encoder.crop=[12,12]", "encoder.width=4", "encoder.feature_dim=8",
+    "encoder.cameras=[wrist,front]",  # the synthetic datasets' cameras
+    "encoder.image_size=[16,16]", "encoder.crop=[12,12]", "encoder.width=4", "encoder.feature_dim=8",
     "encoder.num_keypoints=4", "encoder.proprio_hidden=16", "encoder.proprio_dim=8",
     "denoiser.down_dims=[16,32]", "denoiser.step_embed_dim=8", "denoiser.n_emb=16", "denoiser.n_head=2",
     "denoiser.n_layer=1", "train.batch_size=8", "train.steps=4", "train.warmup_steps=2", "train.val_every=2",

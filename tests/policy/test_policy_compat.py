@@ -21,7 +21,8 @@ from scp_wbc.policy.diffusion import DiffusionPolicy
 
 FIXTURE = Path(__file__).parent / "data" / "compat_v1.npz"
 FROZEN = [
-    "encoder.cameras=[wrist,front]", "encoder.image_size=[16,16]", "encoder.crop=[12,12]", "encoder.width=4", "encoder.feature_dim=8",
+    "encoder.cameras=[wrist,front]",  # the synthetic datasets' cameras
+    "encoder.image_size=[16,16]", "encoder.crop=[12,12]", "encoder.width=4", "encoder.feature_dim=8",
     "encoder.num_keypoints=4", "encoder.proprio_hidden=16", "encoder.proprio_dim=8",
     "denoiser.down_dims=[16,32]", "denoiser.step_embed_dim=8", "denoiser.kernel_size=5", "denoiser.n_groups=8",
     "diffusion.train_steps=100", "diffusion.inference_steps=16", "diffusion.beta_schedule=squaredcos_cap_v2",

@@ -15,7 +15,8 @@ def test_tiny_policy_overfits_two_episodes(tmp_path):
     data = tmp_path / "two.zarr"
     write_synthetic_dataset(data, 2, seed=3, image_size=(16, 16), duration=1.6, amplitude=0.4)
     cfg = apply_overrides(preset("cpu"), [
-        "encoder.cameras=[wrist,front]", "encoder.image_size=[16,16]", "encoder.crop=[16,16]", "encoder.width=4", "encoder.feature_dim=8",
+        "encoder.cameras=[wrist,front]", "encoder.image_size=[16,16]", "encoder.crop=[16,16]", "encoder.width=4",
+        "encoder.feature_dim=8",
         "encoder.num_keypoints=4", "encoder.proprio_hidden=64", "encoder.proprio_dim=32",
         "denoiser.down_dims=[64,128]", "denoiser.step_embed_dim=32", "extra_channels=[]",
         "diffusion.prediction_type=sample", "train.steps=500", "train.batch_size=32", "train.lr=2e-3",

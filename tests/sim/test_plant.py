@@ -323,8 +323,8 @@ def test_surface_visibility_counts_what_the_arm_hides_and_restores_the_model(iiw
     assert set(share) == {"wrist", "front", "side"}
     for v in share.values():
         assert v.shape == (2,) and np.all((v > 0.0) & (v <= 1.0))
-    # with the sponge down near the board's far edge the arm stands between the front camera and
-    # the board, not between the side camera and it; the wrist camera never sees past its tool
+    # at the first configuration the arm stands between the front camera and the board, not
+    # between the side camera and it; the wrist camera never sees past its own tool
     assert share["front"][0] < 0.75 < 0.9 < share["side"][0]
     assert np.all(share["wrist"] < 0.95)
     # the robot is drawn again: same colours, same images at the last configuration
