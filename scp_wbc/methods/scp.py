@@ -194,6 +194,12 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * x * (10 - 15 * x + 6 * x * x)
 
 
+def _band(d: np.ndarray, band: tuple[float, float]) -> np.ndarray:
+    """Free-space weight of heights ``d`` (m) above S in a band [d0, d1] m: 0 below d0, 1 above d1."""
+    d0, d1 = band
+    return _smoothstep((d - d0) / max(d1 - d0, 1e-9))
+
+
 def aligned_quats(q_intent: np.ndarray, normals: np.ndarray, tilt: float) -> np.ndarray:
     """Tool orientations with z on ``-n`` tilted by ``|tilt|`` about the tool x axis.
 
@@ -320,12 +326,10 @@ class SCPMethod(Method):
         elif src == "prior":
             N = self._demo_normals(P, N)
         P, N = self.correction.apply(model, P, N, positions)
-        d0, d1 = cfg.free_distance
-        w_free = _smoothstep((d - d0) / max(d1 - d0, 1e-9))
+        w_free = _band(d, cfg.free_distance)
         lifting = self.lift_offs(None if grounded else force, len(d))
         if np.any(lifting):
-            l0, l1 = cfg.lift_distance
-            w_free = np.where(lifting, np.maximum(w_free, _smoothstep((d - l0) / max(l1 - l0, 1e-9))), w_free)
+            w_free = np.where(lifting, np.maximum(w_free, _band(d, cfg.lift_distance)), w_free)
         if not cfg.constrain_outside and not grounded:
             # outside the demonstrated region S is an extrapolation: keep the intent there
             w_free = np.where(inside, w_free, 1.0)

@@ -158,9 +158,7 @@ def _check_task(args: argparse.Namespace) -> int:
     reach = check_reachability(robot, task, grid=args.grid, margin=args.margin, seed=args.seed)
     lines.append(reach)
     if reach.passed and not args.no_cameras:
-        lines += _camera_lines(robot, task)
-        if args.demos:
-            lines += _visibility_lines(robot, task, args.demos, args.poses)
+        lines += _camera_lines(robot, task, args.demos, args.poses)
     return _report(f"task '{task.name}' with robot '{robot.name}'", lines)
 
 
@@ -172,25 +170,21 @@ MIN_SURFACE_FRACTION = 0.15
 MIN_VISIBLE_SHARE = 0.5
 
 
-def _visibility_lines(robot, task, demos: str, poses: int) -> list:
-    """One line per camera: the share of the surface it sees past the arm and the tool, over
-    ``poses`` configurations taken evenly from the demonstrations ``demos`` (the views the policy
-    is trained on)."""
+def _demonstrated_configurations(robot, demos: str, poses: int) -> np.ndarray:
+    """``poses`` joint configurations (K, n) rad taken evenly from the demonstrations ``demos``."""
     from scp_wbc.data.replay_buffer import ReplayBuffer
-    from scp_wbc.expert.episode import prepare_robot_and_plant
-    from scp_wbc.robot.check import CheckLine
-    from scp_wbc.sim.cameras import surface_visibility
 
-    buf = ReplayBuffer.open(demos)
-    q = buf.read_low_dim("joint_pos")
+    q = ReplayBuffer.open(demos).read_low_dim("joint_pos")
     if q.ndim != 2 or q.shape[1] != robot.n or not len(q):
         raise ConfigError(f"{demos}: joint_pos of shape {q.shape} does not fit robot '{robot.name}' ({robot.n} joints)")
-    q = q[np.linspace(0, len(q) - 1, min(poses, len(q))).round().astype(int)]
-    plant = prepare_robot_and_plant(robot, task, 0, render=True)
-    try:
-        share = surface_visibility(plant, q)
-    finally:
-        plant.close()
+    return q[np.linspace(0, len(q) - 1, min(poses, len(q))).round().astype(int)]
+
+
+def _visibility_lines(share: dict[str, np.ndarray]) -> list:
+    """One line per camera: the share of the surface it sees past the arm and the tool over the
+    demonstrated configurations (the views the policy is trained on)."""
+    from scp_wbc.robot.check import CheckLine
+
     lines = []
     for c, v in share.items():
         seen = v[np.isfinite(v)]
@@ -206,21 +200,26 @@ def _visibility_lines(robot, task, demos: str, poses: int) -> list:
     return lines
 
 
-def _camera_lines(robot, task) -> list:
+def _camera_lines(robot, task, demos: str | None = None, poses: int = 40) -> list:
     """One line per camera: the share of its image the surface covers at the start configuration,
-    and how many pixels a stain cell spans there (the policy sees stains through these)."""
+    and how many pixels a stain cell spans there (the policy sees stains through these); with
+    ``demos``, one more per camera from :func:`_visibility_lines` over ``poses`` of its
+    configurations."""
     from scp_wbc.expert.episode import prepare_robot_and_plant, start_configuration
     from scp_wbc.robot.check import CheckLine
-    from scp_wbc.sim.cameras import camera_views
+    from scp_wbc.sim.cameras import camera_views, surface_visibility
 
+    qs = _demonstrated_configurations(robot, demos, poses) if demos else None
     q0 = start_configuration(robot, task)
     plant = prepare_robot_and_plant(robot, task, 0, render=True)
     try:
         views = camera_views(plant, q0, task.stains.cell_size)
+        share = surface_visibility(plant, qs) if qs is not None else None
     finally:
         plant.close()
-    return [CheckLine(f"camera {v.camera}", v.surface_fraction >= MIN_SURFACE_FRACTION,
+    lines = [CheckLine(f"camera {v.camera}", v.surface_fraction >= MIN_SURFACE_FRACTION,
                       f"surface on {100 * v.surface_fraction:.0f} % of the {v.image_size[1]}x{v.image_size[0]} image "
                       f"at the start pose; a {1000 * task.stains.cell_size:.0f} mm stain cell is "
                       f"{v.px_per_cell:.2f} px wide (median; cameras.framing {task.cameras.framing:g})", warn_only=True)
-            for v in views]
+             for v in views]
+    return lines + (_visibility_lines(share) if share is not None else [])
