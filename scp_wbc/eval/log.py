@@ -45,7 +45,8 @@ class RunLog:
         cell_wipes: (C,) for each initially stained cell, the number of distinct strokes whose
             footprint passed over it in contact while it was still stained (until removed).
         events: unsafe events ``[{kind, time, detail}]``.
-        meta: task, robot, method, seed, n_cells, time_budget, clean_time, ...
+        meta: task, robot, method, seed, n_cells, time_budget, clean_time, cells_left_xy (the
+            remaining stained cells' centres, surface-local (x, y) m), ...
         ref_pos, ref_quat: (T, 3) position m and (T, 4) orientation wxyz of the reference sent to
             the controller, world (closed-loop runs; None where the runner did not record them).
     """

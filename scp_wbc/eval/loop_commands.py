@@ -86,6 +86,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="run directory (default runs/<task>-<robot>-<method>-<time>)")
     p.add_argument("--viz", action="store_true", help="live Meshcat view (decimated; never slows the loop)")
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
+    p.add_argument("--from-eval", default=None, metavar="DIR",
+                   help="re-run one trial of the evaluation in DIR (with --trial G K): its task, robot, method, "
+                        "checkpoint, seed, latency, budget, disturbances and method options from DIR/spec.json")
+    p.add_argument("--trial", type=int, nargs=2, default=None, metavar=("G", "K"),
+                   help="with --from-eval: group G, trial K (the stain layout and episode seed of that trial)")
     _add_method_options(p)
     _add_world_options(p)
     p.set_defaults(func=_run)
@@ -155,8 +160,8 @@ def _run_dir(out: str | None, stem: str) -> Path:
 
 def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: str | None, seed: int,
           time_budget: float | None, latency: Any, out: Path, viz: bool, replay: bool, ee_frame: str | None,
-          disturbances: dict[str, Any], method_options: list[str] | None = None
-          ) -> tuple[dict[str, Any], Any, Any]:
+          disturbances: dict[str, Any], method_options: list[str] | None = None, layout: Any = None,
+          extra_meta: dict[str, Any] | None = None) -> tuple[dict[str, Any], Any, Any]:
     from scp_wbc import __version__
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.episode import load_setup, run_trial
@@ -173,7 +178,8 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
                             on_url=lambda url: print(f"live view: {url}", flush=True))
     loop = LoopConfig(time_budget=time_budget, latency=latency)
     try:
-        log, res = run_trial(setup, seed=seed, loop=loop, disturbances=Disturbances(**disturbances), viewer=viewer)
+        log, res = run_trial(setup, seed=seed, layout=layout, loop=loop, disturbances=Disturbances(**disturbances),
+                             viewer=viewer, extra_meta=extra_meta)
     finally:
         if viewer is not None:
             viewer.close()
@@ -212,6 +218,8 @@ def _f(v: Any) -> str:
 def _run(args: argparse.Namespace) -> int:
     from scp_wbc.eval.episode import MissingCheckpointError
 
+    if args.from_eval is not None or args.trial is not None:
+        return _rerun_trial(args)
     out = _run_dir(args.out, f"{Path(args.task).stem}-{Path(args.robot).stem}-{args.method}")
     try:
         rec, m, res = _play(args.task, args.robot, args.method, checkpoint=args.checkpoint, demos=args.demos,
@@ -222,6 +230,59 @@ def _run(args: argparse.Namespace) -> int:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
     _print_metrics(rec, m, res, out, not args.no_replay)
+    return 0
+
+
+#: ``run`` options an evaluation's spec.json fixes (with their parser defaults).
+_SPEC_FIXED = {"task": "whiteboard", "robot": "iiwa14", "ee_frame": None, "method": "scp", "checkpoint": None,
+               "demos": None, "seed": 0, "time_budget": None, "latency": "measured", "method_option": [],
+               "surface_offset_mm": 0.0, "surface_tilt_deg": 0.0, "torque_noise": 0.0, "push": None}
+
+
+def _rerun_trial(args: argparse.Namespace) -> int:
+    """``run --from-eval DIR --trial G K``: play trial K of group G of an evaluation again, with its
+    layout and seed, and say whether the outcome matches the evaluation's record of it."""
+    from scp_wbc.eval.episode import MissingCheckpointError
+    from scp_wbc.eval.loop_eval import TrialNotFoundError, trial_replay
+
+    if args.from_eval is None or args.trial is None:
+        print("scp-wbc run: --from-eval DIR and --trial G K go together", file=sys.stderr)
+        return 2
+    given = [k for k, v in _SPEC_FIXED.items() if getattr(args, k) != v]
+    if given:
+        print(f"scp-wbc run: --from-eval takes {', '.join('--' + k.replace('_', '-') for k in given)} from "
+              f"{Path(args.from_eval) / 'spec.json'}; leave them out", file=sys.stderr)
+        return 2
+    g, k = args.trial
+    try:
+        rp = trial_replay(args.from_eval, g, k)
+    except (TrialNotFoundError, FileNotFoundError) as exc:
+        print(f"scp-wbc run: {exc}", file=sys.stderr)
+        return 2
+    spec = rp.spec
+    out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
+    print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
+          f"episode seed {rp.seed}, latency {spec.latency})", flush=True)
+    try:
+        rec, m, res = _play(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
+                            seed=rp.seed, time_budget=spec.time_budget, latency=spec.latency, out=out,
+                            viz=args.viz, replay=not args.no_replay, ee_frame=spec.ee_frame,
+                            disturbances=dict(spec.disturbances), method_options=list(spec.method_options),
+                            layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)})
+    except MissingCheckpointError as exc:
+        print(f"scp-wbc run: {exc}", file=sys.stderr)
+        return 2
+    _print_metrics(rec, m, res, out, not args.no_replay)
+    if rp.record is not None:
+        old = (bool(rp.record.get("success")), rp.record.get("cells_left"), rp.record.get("sim_time"))
+        new = (bool(m.success), m.cells_left, res.sim_time)
+        if old[:2] == new[:2] and old[2] is not None and abs(float(old[2]) - new[2]) < 1e-6:
+            print("same outcome as the evaluation's record of this trial (success, cells left, end time)")
+        else:
+            why = (" (latency 'measured': the inference time enters simulated time, so runs differ; evaluate "
+                   "with --latency SECONDS to make trials repeatable)" if spec.latency == "measured" else "")
+            print(f"differs from the evaluation's record of this trial: success {old[0]}, {old[1]} cells left, "
+                  f"ended at {old[2]} s{why}")
     return 0
 
 

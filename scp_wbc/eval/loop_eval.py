@@ -71,6 +71,60 @@ def _layouts(spec: EvalSpec, setup: Any) -> list[Any]:
                             task.source) for g in range(spec.groups)]
 
 
+class TrialNotFoundError(LookupError):
+    """The asked (group, trial) is outside an evaluation directory's spec."""
+
+
+@dataclass
+class TrialReplay:
+    """What re-runs one trial of an evaluation: its spec, stain layout, episode seed and, when the
+    trial has run, its ``trials.jsonl`` record."""
+
+    spec: EvalSpec
+    group: int
+    trial: int
+    layout: list[Any]
+    seed: int
+    record: dict[str, Any] | None
+
+
+def load_spec(out: str | Path) -> EvalSpec:
+    """The :class:`EvalSpec` stored in ``out/spec.json`` (unknown keys are an error)."""
+    path = Path(out) / "spec.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no evaluation spec (is {out} an evaluation directory?)")
+    data = json.loads(path.read_text())
+    data.setdefault("method_options", [])
+    known = set(EvalSpec.__dataclass_fields__)
+    bad = sorted(set(data) - known)
+    if bad:
+        raise ValueError(f"{path}: unknown keys {bad}; expected some of {sorted(known)}")
+    return EvalSpec(**data)
+
+
+def trial_replay(out: str | Path, group: int, trial: int) -> TrialReplay:
+    """Layout, seed and record of trial ``trial`` of group ``group`` of the evaluation in ``out``.
+
+    The layout is drawn from ``group_seed(seed, group)`` exactly as :func:`evaluate` draws it, and
+    the episode seed is ``trial_seed(seed, group, trial)``; with a fixed ``latency`` (seconds) the
+    re-run repeats the trial, with ``"measured"`` it repeats it only up to timing.
+    """
+    from scp_wbc.eval.trials import group_seed, trial_seed
+    from scp_wbc.sim.stains import generate_stains
+    from scp_wbc.sim.task import load_task
+
+    spec = load_spec(out)
+    if not (0 <= group < spec.groups and 0 <= trial < spec.trials):
+        raise TrialNotFoundError(f"{out}: group {group} trial {trial} is outside its {spec.groups} groups x "
+                                 f"{spec.trials} trials")
+    task = load_task(spec.task)
+    layout = generate_stains(task.stains, task.surface.size, np.random.default_rng(group_seed(spec.seed, group)),
+                             task.source)
+    rec = _done_trials(Path(out) / "trials.jsonl", spec).get((group, trial))
+    return TrialReplay(spec=spec, group=group, trial=trial, layout=layout,
+                       seed=trial_seed(spec.seed, group, trial), record=rec)
+
+
 def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
     from scp_wbc.eval.episode import run_trial
     from scp_wbc.eval.metrics import trial_metrics
@@ -129,13 +183,13 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     if spec_path.is_file():
         old = json.loads(spec_path.read_text())
         old.setdefault("method_options", [])  # written before the key existed
-        keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "disturbances",
+        keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "latency", "disturbances",
                 "method_options")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
         if not same:
             raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
                              f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
-                             f"disturbances {old.get('disturbances')}, method options {old.get('method_options')}); "
+                             f"latency {old.get('latency')}, disturbances {old.get('disturbances')}, method options {old.get('method_options')}); "
                              "use another --out")
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"

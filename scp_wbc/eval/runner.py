@@ -211,7 +211,9 @@ def to_run_log(result: "EpisodeResult", extra_meta: dict[str, Any] | None = None
             "n_cells": int(st.n_initial), "time_budget": result.time_budget, "sim_time": result.sim_time,
             "wall_time": result.wall_time, "rtf": result.rtf, "ended": result.ended,
             "n_strokes": result.n_strokes, "disturbances": result.disturbances, "timing": result.timing,
-            "segments": lg.segments, "loop_events": lg.events, "fallback_ticks": lg.fallback_ticks}
+            "segments": lg.segments, "loop_events": lg.events, "fallback_ticks": lg.fallback_ticks,
+            # where the stains were left: the remaining cells' centres, surface-local (x, y), m
+            "cells_left_xy": np.round(st.dirty_points(), 4).tolist() if hasattr(st, "dirty_points") else None}
     if extra_meta:
         meta.update(extra_meta)
 

@@ -73,6 +73,56 @@ def test_eval_closed_loop_resumes_and_reports(tmp_path):
         assert (rep / name).stat().st_size > 5_000
 
 
+def test_run_from_eval_repeats_one_trial_of_an_evaluation(tmp_path, capsys):
+    from scp_wbc.eval.log import RunLog
+
+    ev = tmp_path / "ev"
+    assert main(["eval", "--task", "whiteboard", "--method", "expert", "--closed-loop", "--groups", "2",
+                 "--trials", "1", "--time-budget", "1.0", "--latency", "0.05", "--save-logs", "--out", str(ev),
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "again"
+    assert main(["run", "--from-eval", str(ev), "--trial", "1", "0", "--no-replay", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "group 1 trial 0" in text and "same outcome as the evaluation's record" in text
+    a, b = RunLog.load(out / "log.npz"), RunLog.load(ev / "logs" / "g1_t0.npz")
+    np.testing.assert_array_equal(a.q, b.q)  # the same episode, tick for tick
+    assert a.meta["layout"] == b.meta["layout"] != RunLog.load(ev / "logs" / "g0_t0.npz").meta["layout"]
+    rec = json.loads((ev / "trials.jsonl").read_text().splitlines()[1])
+    assert (rec["group"], rec["trial"]) == (1, 0)
+    # resuming the evaluation with another latency would mix two settings in one table: refused
+    assert main(["eval", "--task", "whiteboard", "--method", "expert", "--closed-loop", "--groups", "2",
+                 "--trials", "2", "--time-budget", "1.0", "--out", str(ev), "--no-progress"]) == 2
+    assert "latency 0.05" in capsys.readouterr().err
+    assert len(a.meta["cells_left_xy"]) == rec["cells_left"] > 0
+    assert np.all(np.abs(np.asarray(a.meta["cells_left_xy"])) < 0.25)  # surface-local, on the 0.32 x 0.50 m board
+
+    # an evaluation record the re-run does not reproduce is reported as such
+    lines = (ev / "trials.jsonl").read_text().splitlines()
+    lines[1] = json.dumps({**rec, "cells_left": rec["cells_left"] + 1})
+    (ev / "trials.jsonl").write_text("\n".join(lines) + "\n")
+    assert main(["run", "--from-eval", str(ev), "--trial", "1", "0", "--no-replay", "--out", str(out)]) == 0
+    assert "differs from the evaluation's record" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("extra, msg", [
+    (["--trial", "0", "0"], "go together"),
+    (["--from-eval", "EV", "--trial", "0", "3"], "outside its 1 groups x 1 trials"),
+    (["--from-eval", "EV", "--trial", "0", "0", "--task", "windscreen"], "--from-eval takes --task"),
+    (["--from-eval", "NOWHERE", "--trial", "0", "0"], "no evaluation spec"),
+])
+def test_run_from_eval_bad_request_is_one_line_exit_2(extra, msg, tmp_path, capsys):
+    ev = tmp_path / "ev"
+    (ev).mkdir()
+    (ev / "spec.json").write_text(json.dumps({"task": "whiteboard", "robot": "iiwa14", "method": "expert",
+                                              "groups": 1, "trials": 1}))
+    extra = [str(tmp_path / x) if x in ("EV", "NOWHERE") else x for x in extra]
+    extra = [str(ev) if x == str(tmp_path / "EV") else x for x in extra]
+    assert main(["run", *extra, "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and msg in err[0]
+
+
 def test_report_without_results_is_an_error(tmp_path, capsys):
     assert main(["report", "--results", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "no results.json" in capsys.readouterr().err
