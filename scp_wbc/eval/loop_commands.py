@@ -15,6 +15,9 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 LEARNED = ("scp", "dp", "mdp", "acp")
+#: ``demo``'s inference latency in simulated time (s): about what one inference of the cpu-preset
+#: policy takes on two cores, fixed so that the demo plays the same episode on any machine.
+DEMO_LATENCY = 0.05
 METHOD_CHOICES = ("scp", "dp", "mdp", "acp", "expert")
 
 
@@ -106,6 +109,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--out", default=None, help="run directory (default runs/demo-<time>)")
     d.add_argument("--time-budget", type=_float, default=None, help="episode time budget s (default: the task's)")
     d.add_argument("--viz", action="store_true", help="live Meshcat view")
+    d.add_argument("--latency", type=_latency, default=DEMO_LATENCY,
+                   help=f"inference latency accounted in simulated time, s, or 'measured' (default {DEMO_LATENCY}: "
+                        "the same episode on every machine)")
     d.set_defaults(func=_demo)
 
     r = sub.add_parser(
@@ -296,9 +302,11 @@ def _demo(args: argparse.Namespace) -> int:
         method = "expert"
         print(f"no committed checkpoint yet ({exc}); running the scripted operator instead", flush=True)
     out = _run_dir(args.out, "demo")
-    print(f"demo: {method} on {args.task} with the {args.robot} (seed {args.seed})", flush=True)
+    lat = args.latency if args.latency == "measured" else f"{args.latency:g} s"
+    print(f"demo: {method} on {args.task} with the {args.robot} (seed {args.seed}, inference latency {lat})",
+          flush=True)
     rec, m, res = _play(args.task, args.robot, method, checkpoint=None, demos=None, seed=args.seed,
-                        time_budget=args.time_budget, latency="measured", out=out, viz=args.viz, replay=True,
+                        time_budget=args.time_budget, latency=args.latency, out=out, viz=args.viz, replay=True,
                         ee_frame=None, disturbances={})
     _print_metrics(rec, m, res, out, True)
     return 0

@@ -429,7 +429,7 @@ class ClosedLoop:
                 info = pending[1].info
                 log.segments.append({"t_request": info.get("t_request"), "t_active": t,
                                      "latency_s": info.get("latency_s"), "wall_latency_s": info.get("wall_latency_s"),
-                                     "timing": info.get("timing", {})})
+                                     "timing": info.get("timing", {}), **_segment_points(pending[1])})
                 pending = None
             # -- reference --------------------------------------------------------------------
             cmd = method.reference(t)
@@ -574,6 +574,19 @@ class ClosedLoop:
         seg.info["latency_s"] = act_tick * loop.dt - t
         seg.info["wall_latency_s"] = (w1 - w0) + (p1 - p0)
         return seg, act_tick
+
+
+def _segment_points(seg: Any) -> dict[str, Any]:
+    """What a segment was made from, for the run log: the policy's intent positions and, where
+    the method maps them (SCP), the mapped positions; world, m, rounded to 0.1 mm."""
+    out: dict[str, Any] = {}
+    it = getattr(seg, "intents", None)
+    if it is not None and getattr(it, "positions", None) is not None:
+        out["intents"] = np.round(np.asarray(it.positions, float), 4).tolist()
+    mp = getattr(seg, "mapped_positions", None)
+    if mp is not None:
+        out["mapped"] = np.round(np.asarray(mp, float), 4).tolist()
+    return out
 
 
 def intents_from_policy(pred: Any, t_obs: float) -> Intents:

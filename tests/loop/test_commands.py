@@ -113,11 +113,10 @@ def test_run_from_eval_repeats_one_trial_of_an_evaluation(tmp_path, capsys):
 ])
 def test_run_from_eval_bad_request_is_one_line_exit_2(extra, msg, tmp_path, capsys):
     ev = tmp_path / "ev"
-    (ev).mkdir()
+    ev.mkdir()
     (ev / "spec.json").write_text(json.dumps({"task": "whiteboard", "robot": "iiwa14", "method": "expert",
                                               "groups": 1, "trials": 1}))
-    extra = [str(tmp_path / x) if x in ("EV", "NOWHERE") else x for x in extra]
-    extra = [str(ev) if x == str(tmp_path / "EV") else x for x in extra]
+    extra = [{"EV": str(ev), "NOWHERE": str(tmp_path / "nowhere")}.get(x, x) for x in extra]
     assert main(["run", *extra, "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and msg in err[0]
@@ -167,6 +166,9 @@ def test_demo_runs_and_says_what_it_ran(tmp_path, capsys):
         assert "scripted operator" in out
     assert (tmp_path / "demo" / "replay.html").is_file()
     assert "replay: " in out
+    # the inference latency is fixed in simulated time, so the demo is the same episode anywhere
+    assert "inference latency 0.05 s" in out
+    assert json.loads((tmp_path / "demo" / "results.json").read_text())[0]["config"]["latency"] == 0.05
 
 
 def test_scp_settings_come_from_the_task_file_and_method_options():
