@@ -10,7 +10,9 @@ the task's compliant tool at the task's reference force. The plain position SAE 
 that compression as error, so a method that presses as demonstrated scores worse on it than one
 that barely touches. The failure rows (cells removed, failure modes, cells left) come from the
 record, or, for an evaluation written before the record carried them, from its run logs when
-every trial has one.
+every trial has one. The aim row (:func:`scp_wbc.eval.aim.intent_gap`) says how close the
+policy's intents came to the cells a failed trial left: more than the tool's half-width means it
+never pointed there.
 
 Figures (PNG, matplotlib Agg), as the paper's Figs. 7-8: for each task, the position and
 orientation SAE during contact and the acceleration and curvature profiles of the tool path,
@@ -126,6 +128,33 @@ def failure_stats(d: Path, r: dict[str, Any]) -> tuple[float | None, dict[str, i
     return s["cleaned_fraction"], s["failures"], s["cells_left_median"]
 
 
+def aim_stats(d: Path, task_name: str) -> tuple[float | None, int]:
+    """(median over the failed trials of :func:`~scp_wbc.eval.aim.intent_gap`, mm; how many failed
+    trials' logs in ``d/logs`` record the cells they left and where the method aimed)."""
+    from scp_wbc.eval.aim import intent_gap
+    from scp_wbc.eval.log import RunLog
+
+    files = sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []
+    if not files:
+        return None, 0
+    try:
+        from scp_wbc.sim.surfaces import make_surface
+        from scp_wbc.sim.task import load_task
+
+        surface = make_surface(load_task(task_name).surface)
+    except Exception:  # noqa: BLE001 - a record of a task file that is gone: leave the row empty
+        return None, 0
+    gaps = []
+    for f in files:
+        try:
+            g = intent_gap(RunLog.load(f), surface)
+        except Exception:  # noqa: BLE001 - a damaged log is skipped
+            continue
+        if g is not None:
+            gaps.append(1e3 * g)
+    return (float(np.median(gaps)) if gaps else None), len(gaps)
+
+
 def _modes(m: dict[str, int] | None) -> str:
     if m is None:
         return "--"
@@ -154,7 +183,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     head = "| | " + " | ".join(f"**{LABELS.get(m, m)}**" if m == "scp" else LABELS.get(m, m) for m in methods) + " |"
     sep = "|---|" + "---|" * len(methods)
     succ, awt, sp, so, acc, uns, n, fc, sd = [], [], [], [], [], [], [], [], []
-    cleaned, modes, left = [], [], []
+    cleaned, modes, left, aim = [], [], [], []
     depth = pressed_depth(task.split(" ")[0])
     for m in methods:
         d, r = rows[m]
@@ -173,6 +202,8 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
         cleaned.append(_num(None if share is None else 100.0 * share, 1))
         modes.append(_modes(mode))
         left.append(_num(med, 0))
+        gap, n_gap = aim_stats(d, task.split(" ")[0])
+        aim.append("--" if gap is None else f"{gap:.0f} ({n_gap})")
     lines = [f"### {task}", "", head, sep,
              "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
              "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
@@ -185,6 +216,8 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "| cells removed (%, all trials) | " + " | ".join(cleaned) + " |",
              "| failed trials: stalled on / off the surface, unsafe | " + " | ".join(modes) + " |",
              "| cells left by a failed trial (median) | " + " | ".join(left) + " |",
+             "| closest aim to a cell left (mm: intents, else reference; median of the failed trials with the data (count)) | "
+             + " | ".join(aim) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)
 

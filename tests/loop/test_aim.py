@@ -1,0 +1,44 @@
+"""How close a failed trial's intents came to the stains it left (``scp_wbc.eval.aim``)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from scp_wbc.eval.aim import aimed_points, intent_gap
+from scp_wbc.sim.surfaces import PlaneSurface
+
+
+def _board() -> PlaneSurface:
+    pose = np.eye(4)
+    pose[:3, 3] = [0.6, 0.0, 0.2]
+    pose[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # local x = world y
+    return PlaneSurface((0.3, 0.5), pose)
+
+
+def _log(cells, segments=(), ref=None):
+    return SimpleNamespace(meta={"cells_left_xy": cells, "segments": list(segments)}, ref_pos=ref)
+
+
+def test_gap_is_the_chart_distance_from_the_cells_left_to_the_nearest_intent():
+    s = _board()
+    # intents 3 cm above the board along local y = 0 ... 0.1; a cell left at local (0.08, 0.05)
+    local = np.stack([np.zeros(21), np.linspace(0.0, 0.1, 21), np.full(21, 0.03)], axis=1)
+    seg = {"intents": s.to_world(local).tolist()}
+    gap = intent_gap(_log([[0.08, 0.05], [0.1, -0.2]], [seg, {"t_active": 1.0}]), s)
+    assert gap == pytest.approx(0.08, abs=1e-6)  # height above the board does not count
+    # the intents are taken over the reference when both are there
+    far = s.to_world(np.array([[0.08, 0.05, 0.0]]))
+    assert intent_gap(_log([[0.08, 0.05]], [seg], ref=far), s) == pytest.approx(0.08, abs=1e-6)
+
+
+def test_the_reference_stands_in_for_logs_without_intents_and_nothing_left_is_none():
+    s = _board()
+    ref = s.to_world(np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0]]))
+    assert intent_gap(_log([[0.05, 0.04]], ref=ref), s) == pytest.approx(0.05, abs=1e-6)
+    assert np.allclose(aimed_points(_log([], ref=ref)), ref)
+    assert intent_gap(_log([], ref=ref), s) is None  # a clean board
+    assert intent_gap(_log([[0.05, 0.04]]), s) is None  # no intents, no reference
+    assert intent_gap(SimpleNamespace(meta={}, ref_pos=ref), s) is None  # a log from before cells were kept
