@@ -10,9 +10,9 @@ the task's compliant tool at the task's reference force. The plain position SAE 
 that compression as error, so a method that presses as demonstrated scores worse on it than one
 that barely touches. The failure rows (cells removed, failure modes, cells left) come from the
 record, or, for an evaluation written before the record carried them, from its run logs when
-every trial has one. The aim row (:func:`scp_wbc.eval.aim.intent_gap`) says how close the
-policy's intents came to the cells a failed trial left: more than the tool's half-width means it
-never pointed there.
+every trial has one. The aim row (:mod:`scp_wbc.eval.aim`) says how close the policy's
+intents, and the tool in contact, came to the cells a failed trial left: more than the tool's
+half-width means it never went there.
 
 Figures (PNG, matplotlib Agg), as the paper's Figs. 7-8: for each task, the position and
 orientation SAE during contact and the acceleration and curvature profiles of the tool path,
@@ -128,31 +128,38 @@ def failure_stats(d: Path, r: dict[str, Any]) -> tuple[float | None, dict[str, i
     return s["cleaned_fraction"], s["failures"], s["cells_left_median"]
 
 
-def aim_stats(d: Path, task_name: str) -> tuple[float | None, int]:
-    """(median over the failed trials of :func:`~scp_wbc.eval.aim.intent_gap`, mm; how many failed
-    trials' logs in ``d/logs`` record the cells they left and where the method aimed)."""
-    from scp_wbc.eval.aim import intent_gap
+def aim_stats(d: Path, task_name: str) -> tuple[float | None, float | None, int]:
+    """(medians over the failed trials of :func:`~scp_wbc.eval.aim.intent_gap` and of
+    :func:`~scp_wbc.eval.aim.contact_gap`, mm; how many failed trials' logs in ``d/logs`` record
+    the cells they left and where the method aimed)."""
+    from scp_wbc.eval.aim import contact_gap, intent_gap
     from scp_wbc.eval.log import RunLog
 
     files = sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []
     if not files:
-        return None, 0
+        return None, None, 0
     try:
         from scp_wbc.sim.surfaces import make_surface
         from scp_wbc.sim.task import load_task
 
         surface = make_surface(load_task(task_name).surface)
     except Exception:  # noqa: BLE001 - a record of a task file that is gone: leave the row empty
-        return None, 0
-    gaps = []
+        return None, None, 0
+    gaps, touch = [], []
     for f in files:
         try:
-            g = intent_gap(RunLog.load(f), surface)
+            log = RunLog.load(f)
+            g, c = intent_gap(log, surface), contact_gap(log, surface)
         except Exception:  # noqa: BLE001 - a damaged log is skipped
             continue
         if g is not None:
             gaps.append(1e3 * g)
-    return (float(np.median(gaps)) if gaps else None), len(gaps)
+            touch.append(np.inf if c is None else 1e3 * c)
+
+    def med(v: list[float]) -> float | None:
+        return float(np.median(v)) if v else None
+
+    return med(gaps), med(touch), len(gaps)
 
 
 def _modes(m: dict[str, int] | None) -> str:
@@ -202,8 +209,8 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
         cleaned.append(_num(None if share is None else 100.0 * share, 1))
         modes.append(_modes(mode))
         left.append(_num(med, 0))
-        gap, n_gap = aim_stats(d, task.split(" ")[0])
-        aim.append("--" if gap is None else f"{gap:.0f} ({n_gap})")
+        gap, touched, n_gap = aim_stats(d, task.split(" ")[0])
+        aim.append("--" if gap is None else f"{gap:.0f} / {_num(touched, 0)} ({n_gap})")
     lines = [f"### {task}", "", head, sep,
              "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
              "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
@@ -216,7 +223,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "| cells removed (%, all trials) | " + " | ".join(cleaned) + " |",
              "| failed trials: stalled on / off the surface, unsafe | " + " | ".join(modes) + " |",
              "| cells left by a failed trial (median) | " + " | ".join(left) + " |",
-             "| closest aim to a cell left (mm: intents, else reference; median of the failed trials with the data (count)) | "
+             "| closest aim / contact to a cell left (mm: intents, else reference / tool in contact; median of the failed trials with the data (count)) | "
              + " | ".join(aim) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)

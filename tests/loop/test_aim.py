@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from scp_wbc.eval.aim import aimed_points, intent_gap
+from scp_wbc.eval.aim import aimed_points, contact_gap, intent_gap
 from scp_wbc.sim.surfaces import PlaneSurface
 
 
@@ -42,3 +42,13 @@ def test_the_reference_stands_in_for_logs_without_intents_and_nothing_left_is_no
     assert intent_gap(_log([], ref=ref), s) is None  # a clean board
     assert intent_gap(_log([[0.05, 0.04]]), s) is None  # no intents, no reference
     assert intent_gap(SimpleNamespace(meta={}, ref_pos=ref), s) is None  # a log from before cells were kept
+
+
+def test_contact_gap_counts_only_where_the_tool_touched():
+    s = _board()
+    tool = s.to_world(np.array([[0.0, 0.0, 0.0], [0.07, 0.05, 0.0], [0.1, 0.0, 0.0]]))
+    log = SimpleNamespace(meta={"cells_left_xy": [[0.08, 0.05]]}, tool_pos=tool,
+                          in_contact=np.array([True, False, True]))
+    assert contact_gap(log, s) == pytest.approx(np.hypot(0.02, 0.05), abs=1e-6)  # the hover at 1 cm is not a pass
+    log.in_contact[:] = False
+    assert contact_gap(log, s) is None

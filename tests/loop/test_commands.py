@@ -70,9 +70,9 @@ def test_eval_closed_loop_resumes_and_reports(tmp_path):
     md = (rep / "report.md").read_text()
     assert "### whiteboard" in md and "Succ" in md and "Expert" in md
     # both 1 s trials leave the board stained; their logs say where, and where the operator aimed
-    aim = next(line for line in md.splitlines() if line.startswith("| closest aim to a cell left"))
+    aim = next(line for line in md.splitlines() if line.startswith("| closest aim / contact to a cell left"))
     gap = aim.split("|")[2].strip()
-    assert gap.endswith("(2)") and float(gap.split()[0]) > 0
+    assert gap.endswith("(2)") and float(gap.split()[0]) > 0 and gap.split()[1] == "/"
     for name in ("fig_sae_whiteboard.png", "fig_acc_whiteboard.png"):
         assert (rep / name).stat().st_size > 5_000
 
