@@ -16,7 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 LEARNED = ("scp", "dp", "mdp", "acp")
 #: ``demo``'s inference latency in simulated time (s): about what one inference of the cpu-preset
-#: policy takes on two cores, fixed so that the demo plays the same episode on any machine.
+#: policy takes on two cores, fixed so that the machine's speed and load do not change the demo's episode.
 DEMO_LATENCY = 0.05
 METHOD_CHOICES = ("scp", "dp", "mdp", "acp", "expert")
 
@@ -111,7 +111,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--viz", action="store_true", help="live Meshcat view")
     d.add_argument("--latency", type=_latency, default=DEMO_LATENCY,
                    help=f"inference latency accounted in simulated time, s, or 'measured' (default {DEMO_LATENCY}: "
-                        "the same episode on every machine)")
+                        "the episode does not depend on the machine's speed or load)")
     d.set_defaults(func=_demo)
 
     r = sub.add_parser(

@@ -56,7 +56,11 @@ def _setup(spec: EvalSpec) -> Any:
 
 
 def _init_worker(spec_dict: dict[str, Any]) -> None:
+    """Load what the trials of one evaluation share into this process's ``_WORKER`` (a pool
+    worker's, or the main process's for ``workers`` = 1: whatever an earlier evaluation in the
+    same process left there, its layouts included, is dropped)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    _WORKER.clear()
     spec = EvalSpec(**spec_dict)
     _WORKER["spec"] = spec
     _WORKER["setup"] = _setup(spec)
@@ -189,7 +193,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
         if not same:
             raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
                              f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
-                             f"latency {old.get('latency')}, disturbances {old.get('disturbances')}, method options {old.get('method_options')}); "
+                             f"latency {old.get('latency')}, disturbances {old.get('disturbances')}, "
+                             f"method options {old.get('method_options')}); "
                              "use another --out")
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"

@@ -223,7 +223,8 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "| cells removed (%, all trials) | " + " | ".join(cleaned) + " |",
              "| failed trials: stalled on / off the surface, unsafe | " + " | ".join(modes) + " |",
              "| cells left by a failed trial (median) | " + " | ".join(left) + " |",
-             "| closest aim / contact to a cell left (mm: intents, else reference / tool in contact; median of the failed trials with the data (count)) | "
+             "| closest aim / contact to a cell left (mm: intents, else reference / tool in contact; "
+             "median of the failed trials with the data (count)) | "
              + " | ".join(aim) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)

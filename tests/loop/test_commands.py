@@ -80,6 +80,10 @@ def test_eval_closed_loop_resumes_and_reports(tmp_path):
 def test_run_from_eval_repeats_one_trial_of_an_evaluation(tmp_path, capsys):
     from scp_wbc.eval.log import RunLog
 
+    # an evaluation run before in the same process leaves nothing behind (it once left its layouts)
+    assert main(["eval", "--task", "whiteboard", "--method", "expert", "--closed-loop", "--groups", "1",
+                 "--trials", "1", "--time-budget", "0.2", "--seed", "7", "--out", str(tmp_path / "other"),
+                 "--no-progress"]) == 0
     ev = tmp_path / "ev"
     assert main(["eval", "--task", "whiteboard", "--method", "expert", "--closed-loop", "--groups", "2",
                  "--trials", "1", "--time-budget", "1.0", "--latency", "0.05", "--save-logs", "--out", str(ev),
