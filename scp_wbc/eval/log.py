@@ -46,7 +46,8 @@ class RunLog:
             footprint passed over it in contact while it was still stained (until removed).
         events: unsafe events ``[{kind, time, detail}]``.
         meta: task, robot, method, seed, n_cells, time_budget, clean_time, cells_left_xy (the
-            remaining stained cells' centres, surface-local (x, y) m), ...
+            remaining stained cells' centres, surface-local (x, y) m), cells_left_part_wiped (how
+            many of them had some but not all of their passes), ...
         ref_pos, ref_quat: (T, 3) position m and (T, 4) orientation wxyz of the reference sent to
             the controller, world (closed-loop runs; None where the runner did not record them).
     """

@@ -12,7 +12,8 @@ that barely touches. The failure rows (cells removed, failure modes, cells left)
 record, or, for an evaluation written before the record carried them, from its run logs when
 every trial has one. The aim row (:mod:`scp_wbc.eval.aim`) says how close the policy's
 intents, and the tool in contact, came to the cells a failed trial left: more than the tool's
-half-width means it never went there.
+half-width means it never went there; the next row, how many of the cells left had been wiped
+with some of the valid passes their stain needs (stubborn stains need two).
 
 Figures (PNG, matplotlib Agg), as the paper's Figs. 7-8: for each task, the position and
 orientation SAE during contact and the acceleration and curvature profiles of the tool path,
@@ -25,6 +26,7 @@ from __future__ import annotations
 import json
 import re
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -128,38 +130,56 @@ def failure_stats(d: Path, r: dict[str, Any]) -> tuple[float | None, dict[str, i
     return s["cleaned_fraction"], s["failures"], s["cells_left_median"]
 
 
-def aim_stats(d: Path, task_name: str) -> tuple[float | None, float | None, int]:
-    """(medians over the failed trials of :func:`~scp_wbc.eval.aim.intent_gap` and of
-    :func:`~scp_wbc.eval.aim.contact_gap`, mm; how many failed trials' logs in ``d/logs`` record
-    the cells they left and where the method aimed)."""
+@dataclass
+class AimStats:
+    """Where the failed trials of one evaluation left their stains (from the run logs that record it).
+
+    Attributes:
+        aim_mm: median over the failed trials of :func:`~scp_wbc.eval.aim.intent_gap`, mm.
+        contact_mm: median of :func:`~scp_wbc.eval.aim.contact_gap`, mm (inf: never touched).
+        part_wiped: share of the cells left that had some but not all of their passes.
+        trials: how many failed trials' logs carry the data.
+    """
+
+    aim_mm: float | None = None
+    contact_mm: float | None = None
+    part_wiped: float | None = None
+    trials: int = 0
+
+
+def aim_stats(d: Path, task_name: str) -> AimStats:
+    """:class:`AimStats` of the run logs in ``d/logs``."""
     from scp_wbc.eval.aim import contact_gap, intent_gap
     from scp_wbc.eval.log import RunLog
 
     files = sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []
     if not files:
-        return None, None, 0
+        return AimStats()
     try:
         from scp_wbc.sim.surfaces import make_surface
         from scp_wbc.sim.task import load_task
 
         surface = make_surface(load_task(task_name).surface)
     except Exception:  # noqa: BLE001 - a record of a task file that is gone: leave the row empty
-        return None, None, 0
-    gaps, touch = [], []
+        return AimStats()
+    gaps, touch, left, part = [], [], 0, 0
     for f in files:
         try:
             log = RunLog.load(f)
             g, c = intent_gap(log, surface), contact_gap(log, surface)
         except Exception:  # noqa: BLE001 - a damaged log is skipped
             continue
-        if g is not None:
-            gaps.append(1e3 * g)
-            touch.append(np.inf if c is None else 1e3 * c)
-
-    def med(v: list[float]) -> float | None:
-        return float(np.median(v)) if v else None
-
-    return med(gaps), med(touch), len(gaps)
+        if g is None:
+            continue
+        gaps.append(1e3 * g)
+        touch.append(np.inf if c is None else 1e3 * c)
+        if log.meta.get("cells_left_part_wiped") is not None:
+            left += len(log.meta["cells_left_xy"])
+            part += int(log.meta["cells_left_part_wiped"])
+    if not gaps:
+        return AimStats()
+    return AimStats(aim_mm=float(np.median(gaps)), contact_mm=float(np.median(touch)),
+                    part_wiped=part / left if left else None, trials=len(gaps))
 
 
 def _modes(m: dict[str, int] | None) -> str:
@@ -190,7 +210,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     head = "| | " + " | ".join(f"**{LABELS.get(m, m)}**" if m == "scp" else LABELS.get(m, m) for m in methods) + " |"
     sep = "|---|" + "---|" * len(methods)
     succ, awt, sp, so, acc, uns, n, fc, sd = [], [], [], [], [], [], [], [], []
-    cleaned, modes, left, aim = [], [], [], []
+    cleaned, modes, left, aim, part = [], [], [], [], []
     depth = pressed_depth(task.split(" ")[0])
     for m in methods:
         d, r = rows[m]
@@ -209,8 +229,9 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
         cleaned.append(_num(None if share is None else 100.0 * share, 1))
         modes.append(_modes(mode))
         left.append(_num(med, 0))
-        gap, touched, n_gap = aim_stats(d, task.split(" ")[0])
-        aim.append("--" if gap is None else f"{gap:.0f} / {_num(touched, 0)} ({n_gap})")
+        a = aim_stats(d, task.split(" ")[0])
+        aim.append("--" if a.aim_mm is None else f"{a.aim_mm:.0f} / {_num(a.contact_mm, 0)} ({a.trials})")
+        part.append(_num(None if a.part_wiped is None else 100.0 * a.part_wiped, 0))
     lines = [f"### {task}", "", head, sep,
              "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
              "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
@@ -226,6 +247,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "| closest aim / contact to a cell left (mm: intents, else reference / tool in contact; "
              "median of the failed trials with the data (count)) | "
              + " | ".join(aim) + " |",
+             "| cells left that had some but not all of their passes (%) | " + " | ".join(part) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)
 

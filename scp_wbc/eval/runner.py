@@ -199,6 +199,16 @@ class EpisodeResult:
         return self.sim_time / max(self.wall_time, 1e-9)
 
 
+def stains_left(stains: Any) -> dict[str, Any]:
+    """Where a :class:`~scp_wbc.sim.stains.StainField` was left: ``cells_left_xy``, the stained
+    cells' centres (surface-local (x, y), m, to 0.1 mm), and ``cells_left_part_wiped``, how many
+    of them had some but not all of the valid passes their stain needs."""
+    if not hasattr(stains, "dirty_points"):
+        return {"cells_left_xy": None, "cells_left_part_wiped": None}
+    part = np.asarray(stains.dirty, bool) & (np.asarray(stains.need) < np.asarray(stains.initial_need))
+    return {"cells_left_xy": np.round(stains.dirty_points(), 4).tolist(), "cells_left_part_wiped": int(part.sum())}
+
+
 def to_run_log(result: "EpisodeResult", extra_meta: dict[str, Any] | None = None) -> Any:
     """The episode as a :class:`scp_wbc.eval.log.RunLog` (what every metric reads)."""
     from scp_wbc.eval.log import RunLog
@@ -212,8 +222,7 @@ def to_run_log(result: "EpisodeResult", extra_meta: dict[str, Any] | None = None
             "wall_time": result.wall_time, "rtf": result.rtf, "ended": result.ended,
             "n_strokes": result.n_strokes, "disturbances": result.disturbances, "timing": result.timing,
             "segments": lg.segments, "loop_events": lg.events, "fallback_ticks": lg.fallback_ticks,
-            # where the stains were left: the remaining cells' centres, surface-local (x, y), m
-            "cells_left_xy": np.round(st.dirty_points(), 4).tolist() if hasattr(st, "dirty_points") else None}
+            **stains_left(st)}
     if extra_meta:
         meta.update(extra_meta)
 

@@ -52,3 +52,22 @@ def test_contact_gap_counts_only_where_the_tool_touched():
     assert contact_gap(log, s) == pytest.approx(np.hypot(0.02, 0.05), abs=1e-6)  # the hover at 1 cm is not a pass
     log.in_contact[:] = False
     assert contact_gap(log, s) is None
+
+
+def test_the_log_keeps_where_the_stains_were_left_and_which_had_some_of_their_passes():
+    from scp_wbc.eval.runner import stains_left
+    from scp_wbc.sim.stains import StainField, StainShape
+
+    once = StainShape(kind="blob", points=[(-0.05, 0.0)], radii=(0.01, 0.01), passes=1)
+    twice = StainShape(kind="blob", points=[(0.05, 0.0)], radii=(0.01, 0.01), passes=2)
+    st = StainField([once, twice], (0.3, 0.5), 0.005)
+    n_once = int((st.initial & (st.initial_need == 1)).sum())
+    n_twice = int((st.initial & (st.initial_need == 2)).sum())
+    # one valid pass over everything: the one-pass blob goes, the two-pass one is half wiped
+    st.need[st.initial] -= 1
+    st.dirty &= st.need > 0
+    out = stains_left(st)
+    assert len(out["cells_left_xy"]) == n_twice and out["cells_left_part_wiped"] == n_twice and n_once > 0
+    assert np.all(np.asarray(out["cells_left_xy"])[:, 0] > 0.03)  # the cells left are the x = +5 cm blob's
+    st.reset()
+    assert stains_left(st)["cells_left_part_wiped"] == 0 and len(stains_left(st)["cells_left_xy"]) == n_once + n_twice

@@ -73,6 +73,8 @@ def test_eval_closed_loop_resumes_and_reports(tmp_path):
     aim = next(line for line in md.splitlines() if line.startswith("| closest aim / contact to a cell left"))
     gap = aim.split("|")[2].strip()
     assert gap.endswith("(2)") and float(gap.split()[0]) > 0 and gap.split()[1] == "/"
+    part = next(line for line in md.splitlines() if line.startswith("| cells left that had some"))
+    assert 0.0 <= float(part.split("|")[2]) <= 100.0
     for name in ("fig_sae_whiteboard.png", "fig_acc_whiteboard.png"):
         assert (rep / name).stat().st_size > 5_000
 
