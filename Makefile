@@ -43,6 +43,9 @@ STEPS    ?= 4000
 GROUPS   ?= 5
 TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
+# inference latency in simulated time: 'measured' (what the committed baseline rows used; the
+# machine's speed and load then enter the results) or seconds (0.05: repeatable trials)
+LATENCY  ?= measured
 SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
 
 .PHONY: demos checkpoints results
@@ -63,5 +66,5 @@ checkpoints: $(STAMP)
 results: $(STAMP)
 	for t in $(TASKS); do for m in $(METHODS); do \
 	  $(SCP) eval --task $$t --method $$m --groups $(GROUPS) --trials $(TRIALS) --seed 0 --save-logs \
-	    --closed-loop --workers 2 --no-progress --out runs/eval/$$t/$$m; done; done
+	    --closed-loop --workers 2 --latency $(LATENCY) --no-progress --out runs/eval/$$t/$$m; done; done
 	$(SCP) report --results runs/eval --out results
