@@ -123,6 +123,24 @@ def test_expert_cleans_a_stain_in_closed_loop(pipeline):
     assert log.stains_remaining[-1] < log.stains_remaining[0] or result.clean
 
 
+def test_a_learned_trial_at_a_fixed_latency_repeats_tick_for_tick(pipeline):
+    """What ``run --from-eval`` relies on: the same seed and a fixed latency give the same episode
+    (policy sampling, plant, controller), and the log keeps each segment's intents and SCP's
+    mapping of them."""
+    a, _ = _run(pipeline, "scp", budget=1.7)
+    b, _ = _run(pipeline, "scp", budget=1.7)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.ref_pos, b.ref_pos)
+    segs = [s for s in a.meta["segments"] if "intents" in s]
+    same = [(s["intents"], s["mapped"]) for s in b.meta["segments"] if "intents" in s]
+    assert len(segs) >= 2 and [(s["intents"], s["mapped"]) for s in segs] == same
+    for s in segs:
+        # the intents after the take-over are mapped (the first is due before it)
+        assert np.asarray(s["intents"]).shape == (16, 3) and 8 <= np.asarray(s["mapped"]).shape[0] <= 16
+    mp = np.asarray(segs[-1]["mapped"])
+    assert np.all(np.isfinite(mp)) and np.max(np.abs(mp[:, 2] - 0.15)) < 0.1  # near the board at z = 0.15 m
+
+
 def test_slow_inference_delays_the_take_over_without_stalling(pipeline):
     """A 0.25 s inference (longer than the 0.1 s lead): segments take over 0.25 s after their
     request, the running one keeps the controller fed meanwhile, and requests stay T_a apart."""
