@@ -91,7 +91,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.add_argument("--from-eval", default=None, metavar="DIR",
                    help="re-run one trial of the evaluation in DIR (with --trial G K): its task, robot, method, "
-                        "checkpoint, seed, latency, budget, disturbances and method options from DIR/spec.json")
+                        "checkpoint, seed, latency, budget, disturbances and method options from DIR/spec.json "
+                        "(--method-option adds to them)")
     p.add_argument("--trial", type=int, nargs=2, default=None, metavar=("G", "K"),
                    help="with --from-eval: group G, trial K (the stain layout and episode seed of that trial)")
     _add_method_options(p)
@@ -241,13 +242,15 @@ def _run(args: argparse.Namespace) -> int:
 
 #: ``run`` options an evaluation's spec.json fixes (with their parser defaults).
 _SPEC_FIXED = {"task": "whiteboard", "robot": "iiwa14", "ee_frame": None, "method": "scp", "checkpoint": None,
-               "demos": None, "seed": 0, "time_budget": None, "latency": "measured", "method_option": [],
+               "demos": None, "seed": 0, "time_budget": None, "latency": "measured",
                "surface_offset_mm": 0.0, "surface_tilt_deg": 0.0, "torque_noise": 0.0, "push": None}
 
 
 def _rerun_trial(args: argparse.Namespace) -> int:
     """``run --from-eval DIR --trial G K``: play trial K of group G of an evaluation again, with its
-    layout and seed, and say whether the outcome matches the evaluation's record of it."""
+    layout and seed, and say whether the outcome matches the evaluation's record of it.
+    ``--method-option KEY=VALUE`` is applied on top of the evaluation's options: the same trial
+    with one setting changed."""
     from scp_wbc.eval.episode import MissingCheckpointError
     from scp_wbc.eval.loop_eval import TrialNotFoundError, trial_replay
 
@@ -266,20 +269,26 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
     spec = rp.spec
+    added = list(args.method_option)
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
     print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
-          f"episode seed {rp.seed}, latency {spec.latency})", flush=True)
+          f"episode seed {rp.seed}, latency {spec.latency}"
+          f"{', with ' + ' '.join(added) if added else ''})", flush=True)
     try:
         rec, m, res = _play(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
                             seed=rp.seed, time_budget=spec.time_budget, latency=spec.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=spec.ee_frame,
-                            disturbances=dict(spec.disturbances), method_options=list(spec.method_options),
+                            disturbances=dict(spec.disturbances), method_options=list(spec.method_options) + added,
                             layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)})
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
     _print_metrics(rec, m, res, out, not args.no_replay)
-    if rp.record is not None:
+    if rp.record is not None and added:
+        print(f"the evaluation's record of this trial (without {' '.join(added)}): success "
+              f"{bool(rp.record.get('success'))}, {rp.record.get('cells_left')} cells left, ended at "
+              f"{rp.record.get('sim_time')} s")
+    elif rp.record is not None:
         old = (bool(rp.record.get("success")), rp.record.get("cells_left"), rp.record.get("sim_time"))
         new = (bool(m.success), m.cells_left, res.sim_time)
         if old[:2] == new[:2] and old[2] is not None and abs(float(old[2]) - new[2]) < 1e-6:

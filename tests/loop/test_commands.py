@@ -120,6 +120,8 @@ def test_run_from_eval_repeats_one_trial_of_an_evaluation(tmp_path, capsys):
     (["--from-eval", "EV", "--trial", "0", "3"], "outside its 1 groups x 1 trials"),
     (["--from-eval", "EV", "--trial", "0", "0", "--task", "windscreen"], "--from-eval takes --task"),
     (["--from-eval", "NOWHERE", "--trial", "0", "0"], "no evaluation spec"),
+    # a method option is added to the evaluation's (here: the expert, which takes none)
+    (["--from-eval", "EV", "--trial", "0", "0", "--method-option", "lift_time=2.0"], "takes no options"),
 ])
 def test_run_from_eval_bad_request_is_one_line_exit_2(extra, msg, tmp_path, capsys):
     ev = tmp_path / "ev"
