@@ -66,15 +66,6 @@ def _init_worker(spec_dict: dict[str, Any]) -> None:
     _WORKER["setup"] = _setup(spec)
 
 
-def _layouts(spec: EvalSpec, setup: Any) -> list[Any]:
-    from scp_wbc.eval.trials import group_seed
-    from scp_wbc.sim.stains import generate_stains
-
-    task = setup.task
-    return [generate_stains(task.stains, task.surface.size, np.random.default_rng(group_seed(spec.seed, g)),
-                            task.source) for g in range(spec.groups)]
-
-
 class TrialNotFoundError(LookupError):
     """The asked (group, trial) is outside an evaluation directory's spec."""
 
@@ -109,21 +100,18 @@ def load_spec(out: str | Path) -> EvalSpec:
 def trial_replay(out: str | Path, group: int, trial: int) -> TrialReplay:
     """Layout, seed and record of trial ``trial`` of group ``group`` of the evaluation in ``out``.
 
-    The layout is drawn from ``group_seed(seed, group)`` exactly as :func:`evaluate` draws it, and
+    The layout is :func:`~scp_wbc.eval.trials.group_layout`, as :func:`evaluate` draws it, and
     the episode seed is ``trial_seed(seed, group, trial)``; with a fixed ``latency`` (seconds) the
     re-run repeats the trial, with ``"measured"`` it repeats it only up to timing.
     """
-    from scp_wbc.eval.trials import group_seed, trial_seed
-    from scp_wbc.sim.stains import generate_stains
+    from scp_wbc.eval.trials import group_layout, trial_seed
     from scp_wbc.sim.task import load_task
 
     spec = load_spec(out)
     if not (0 <= group < spec.groups and 0 <= trial < spec.trials):
         raise TrialNotFoundError(f"{out}: group {group} trial {trial} is outside its {spec.groups} groups x "
                                  f"{spec.trials} trials")
-    task = load_task(spec.task)
-    layout = generate_stains(task.stains, task.surface.size, np.random.default_rng(group_seed(spec.seed, group)),
-                             task.source)
+    layout = group_layout(load_task(spec.task), spec.seed, group)
     rec = _done_trials(Path(out) / "trials.jsonl", spec).get((group, trial))
     return TrialReplay(spec=spec, group=group, trial=trial, layout=layout,
                        seed=trial_seed(spec.seed, group, trial), record=rec)
@@ -139,7 +127,9 @@ def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
     spec: EvalSpec = _WORKER["spec"]
     setup = _WORKER["setup"]
     if "layouts" not in _WORKER:
-        _WORKER["layouts"] = _layouts(spec, setup)
+        from scp_wbc.eval.trials import group_layout
+
+        _WORKER["layouts"] = [group_layout(setup.task, spec.seed, i) for i in range(spec.groups)]
     layout = _WORKER["layouts"][g]
     loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
     dist = Disturbances(**spec.disturbances)

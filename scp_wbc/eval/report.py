@@ -90,17 +90,26 @@ def pressed_depth(task_name: str) -> float | None:
     return float(tool_depth(task.tool, float(task.contact.force_ref)))
 
 
-def contact_stats(d: Path, depth: float | None) -> tuple[float | None, float | None]:
-    """(mean normal force N, mean position SAE from the pressed depth mm) in contact over all
-    run logs in ``d/logs`` (per-trial means, averaged)."""
+def run_logs(d: Path) -> list[Any]:
+    """The run logs in ``d/logs`` (``g*_t*.npz``, in name order); a damaged one is skipped (the
+    table says how many trials there were)."""
     from scp_wbc.eval.log import RunLog
 
-    forces, errs = [], []
+    out = []
     for f in sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []:
         try:
-            log = RunLog.load(f)
-        except Exception:  # noqa: BLE001 - a damaged log is skipped, the table says how many trials
+            out.append(RunLog.load(f))
+        except Exception:  # noqa: BLE001 - a damaged log is skipped
             continue
+    return out
+
+
+def contact_stats(d: Path, depth: float | None, logs: list[Any] | None = None
+                  ) -> tuple[float | None, float | None]:
+    """(mean normal force N, mean position SAE from the pressed depth mm) in contact over all
+    run logs in ``d/logs`` (per-trial means, averaged); ``logs``: those logs, already loaded."""
+    forces, errs = [], []
+    for log in run_logs(d) if logs is None else logs:
         m = np.asarray(log.in_contact, bool)
         if not m.any():
             continue
@@ -147,13 +156,12 @@ class AimStats:
     trials: int = 0
 
 
-def aim_stats(d: Path, task_name: str) -> AimStats:
-    """:class:`AimStats` of the run logs in ``d/logs``."""
+def aim_stats(d: Path, task_name: str, logs: list[Any] | None = None) -> AimStats:
+    """:class:`AimStats` of the run logs in ``d/logs`` (``logs``: those logs, already loaded)."""
     from scp_wbc.eval.aim import contact_gap, intent_gap
-    from scp_wbc.eval.log import RunLog
 
-    files = sorted((d / "logs").glob("g*_t*.npz")) if (d / "logs").is_dir() else []
-    if not files:
+    logs = run_logs(d) if logs is None else logs
+    if not logs:
         return AimStats()
     try:
         from scp_wbc.sim.surfaces import make_surface
@@ -163,12 +171,8 @@ def aim_stats(d: Path, task_name: str) -> AimStats:
     except Exception:  # noqa: BLE001 - a record of a task file that is gone: leave the row empty
         return AimStats()
     gaps, touch, left, part = [], [], 0, 0
-    for f in files:
-        try:
-            log = RunLog.load(f)
-            g, c = intent_gap(log, surface), contact_gap(log, surface)
-        except Exception:  # noqa: BLE001 - a damaged log is skipped
-            continue
+    for log in logs:
+        g, c = intent_gap(log, surface), contact_gap(log, surface)
         if g is None:
             continue
         gaps.append(1e3 * g)
@@ -214,7 +218,8 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     depth = pressed_depth(task.split(" ")[0])
     for m in methods:
         d, r = rows[m]
-        force, sae_depth = contact_stats(d, depth)
+        logs = run_logs(d)  # read once for the rows below that come from the logs
+        force, sae_depth = contact_stats(d, depth, logs)
         fc.append(_num(force, 1))
         sd.append(_num(sae_depth))
         succ.append(_pm(r.get("success_mean"), r.get("success_std")))
@@ -229,7 +234,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
         cleaned.append(_num(None if share is None else 100.0 * share, 1))
         modes.append(_modes(mode))
         left.append(_num(med, 0))
-        a = aim_stats(d, task.split(" ")[0])
+        a = aim_stats(d, task.split(" ")[0], logs)
         aim.append("--" if a.aim_mm is None else f"{a.aim_mm:.0f} / {_num(a.contact_mm, 0)} ({a.trials})")
         part.append(_num(None if a.part_wiped is None else 100.0 * a.part_wiped, 0))
     lines = [f"### {task}", "", head, sep,

@@ -203,8 +203,6 @@ def stains_left(stains: Any) -> dict[str, Any]:
     """Where a :class:`~scp_wbc.sim.stains.StainField` was left: ``cells_left_xy``, the stained
     cells' centres (surface-local (x, y), m, to 0.1 mm), and ``cells_left_part_wiped``, how many
     of them had some but not all of the valid passes their stain needs."""
-    if not hasattr(stains, "dirty_points"):
-        return {"cells_left_xy": None, "cells_left_part_wiped": None}
     part = np.asarray(stains.dirty, bool) & (np.asarray(stains.need) < np.asarray(stains.initial_need))
     return {"cells_left_xy": np.round(stains.dirty_points(), 4).tolist(), "cells_left_part_wiped": int(part.sum())}
 

@@ -48,6 +48,15 @@ def trial_seed(seed: int, group: int, trial: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(group), int(trial)]).generate_state(1)[0])
 
 
+def group_layout(task: Any, seed: int, group: int) -> list[Any]:
+    """The stain layout (StainShapes, surface-local) of group ``group`` of an evaluation with
+    seed ``seed``, drawn from ``group_seed(seed, group)`` on ``task``'s surface."""
+    from scp_wbc.sim.stains import generate_stains
+
+    return generate_stains(task.stains, task.surface.size, np.random.default_rng(group_seed(seed, group)),
+                           task.source)
+
+
 @dataclass
 class TrialsResult:
     """Per-trial metrics (groups x trials), the aggregate and (optionally) the run logs."""
@@ -74,7 +83,7 @@ def run_trials(method_factory: Callable[[], Any], task: Any, robot: Any, *, grou
         on_trial: called after each trial with (group, trial, metrics).
     """
     from scp_wbc.expert.episode import EpisodeConfig, prepare_robot_and_plant, run_episode, start_configuration
-    from scp_wbc.sim.stains import generate_stains, layout_to_json
+    from scp_wbc.sim.stains import layout_to_json
 
     if groups < 1 or trials < 1:
         raise TrialsError(f"groups and trials must be >= 1, got groups={groups}, trials={trials}")
@@ -84,8 +93,7 @@ def run_trials(method_factory: Callable[[], Any], task: Any, robot: Any, *, grou
     out = TrialsResult(metrics=[], summary={})
     try:
         for g in range(groups):
-            layout = generate_stains(task.stains, plant.surface.size, np.random.default_rng(group_seed(seed, g)),
-                                     task.source)
+            layout = group_layout(task, seed, g)
             out.layouts.append(layout_to_json(layout))
             ms, ls = [], []
             for k in range(trials):
