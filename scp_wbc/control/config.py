@@ -133,6 +133,28 @@ class DampingConfig:
 
 
 @dataclass
+class SingularityConfig:
+    """Damped least squares along the tool Jacobian's near-singular directions
+    (:class:`~scp_wbc.control.tasks.SingularityDampingTask`).
+
+    Where a singular value of the 6 x n tool Jacobian (m/rad and 1) is below ``threshold``, its
+    right singular direction is regularised towards ``qdd = -kd dq`` (``kd`` 1/s; 0 bounds the
+    acceleration only) with weight ``weight * (1 - (sigma / threshold)^2)``; above it the task adds
+    nothing. On the three tasks the iiwa14 stays above 0.13 on the whiteboard and falls to 0.00 to
+    0.05 on the windscreen when its shoulder (q2) and wrist (q6) both near zero.
+    """
+
+    active: bool = True
+    threshold: float = 0.1
+    weight: float = 0.01
+    kd: float = 0.0
+
+    def validate(self, source: str) -> None:
+        check_range(source, "controller.singularity.threshold", self.threshold, 0.0, 10.0)
+        _check_gains(source, "controller.singularity", self, ("weight", "kd"))
+
+
+@dataclass
 class LimitsConfig:
     """Hard joint limits in the QP.
 
@@ -223,6 +245,7 @@ class ControllerConfig:
     force: ContactForceConfig = field(default_factory=ContactForceConfig)
     posture: PostureConfig = field(default_factory=PostureConfig)
     damping: DampingConfig = field(default_factory=DampingConfig)
+    singularity: SingularityConfig = field(default_factory=SingularityConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)

@@ -15,7 +15,8 @@ from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVe
 from scp_wbc.control.qp import DenseQP
 from scp_wbc.control.reference import ContactFrame, Reference, surface_rotation
 from scp_wbc.control.state import RobotState
-from scp_wbc.control.tasks import ContactForceTask, DampingTask, FrameTask, NormalAlignmentTask, PostureTask
+from scp_wbc.control.tasks import (ContactForceTask, DampingTask, FrameTask, NormalAlignmentTask, PostureTask,
+                                   SingularityDampingTask)
 from scp_wbc.robot import RobotModel
 
 
@@ -25,7 +26,8 @@ class ControlStatus:
 
     ``solve_time`` (s) and ``iterations`` of the QP; ``active_limits`` names the binding rows
     (``"position[3]"``...); ``task_errors`` holds ``position`` (m), ``orientation`` (rad),
-    ``alignment`` (rad) and ``force`` (N, reference - estimate) where defined; ``fallback`` is set
+    ``alignment`` (rad) and ``force`` (N, reference - estimate) where defined; ``sigma_min`` is the
+    smallest singular value of the tool Jacobian (nan where the singularity task is off); ``fallback`` is set
     (with ``fallback_reason``) when the safe torque replaced the QP's; ``clipped`` when the final
     torque had to be clipped to ``tau_max``; ``stage_times`` (s) per stage.
     """
@@ -39,6 +41,7 @@ class ControlStatus:
     clipped: bool = False
     force_command: float = 0.0
     force_estimate: float = 0.0
+    sigma_min: float = math.nan
     qdd: np.ndarray | None = None
     stage_times: dict[str, float] = field(default_factory=dict)
 
@@ -47,7 +50,7 @@ class WholeBodyController:
     """Joint torques from a tool reference and the surface contact frame.
 
     Each :meth:`update` runs pinocchio once (:class:`RobotState`), advances the momentum observer,
-    stacks the active tasks (frame, normal alignment, posture, damping) into a least-squares cost
+    stacks the active tasks (frame, normal alignment, posture, damping, singularity damping) into a least-squares cost
     over ``qdd`` and the limits (position viability, velocity, torque) into bounds, solves one
     dense QP and returns ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task)
     ``+ D dq`` (damping compensation). If the QP fails or anything is non-finite it returns the
@@ -68,6 +71,7 @@ class WholeBodyController:
         self.force_task = ContactForceTask()
         self.posture_task = PostureTask(robot.q_home)
         self.damping_task = DampingTask()
+        self.singularity_task = SingularityDampingTask()
         self.qp: DenseQP | None = None
         self.configure(self.config)
         self._last_tau = robot.gravity(robot.q_home)
@@ -97,6 +101,8 @@ class WholeBodyController:
                 raise ValueError(f"controller.posture.q_ref: expected {self.n} values, got {len(c.posture.q_ref)}")
             self.posture_task.q_ref = np.asarray(c.posture.q_ref, float)
         self.damping_task.weight, self.damping_task.kd = c.damping.weight, c.damping.kd
+        sc, st = c.singularity, self.singularity_task
+        st.threshold, st.weight, st.kd = sc.threshold, sc.weight, sc.kd
         r, lim = self.robot, c.limits
         self.position_limit = JointPositionLimit(r.q_min, r.q_max, r.a_max, lim.position_margin, lim.brake_fraction)
         self.velocity_limit = JointVelocityLimit(r.v_max, lim.velocity_margin)
@@ -260,6 +266,12 @@ class WholeBodyController:
             AtA, Atb = self.damping_task.compute_normal_equations(state)
             H += AtA
             g -= Atb
+        if c.singularity.active and c.frame.active:
+            damped = self.singularity_task.compute_normal_equations(state)
+            status.sigma_min = self.singularity_task.sigma_min
+            if damped is not None:
+                H += damped[0]
+                g -= damped[1]
         t3 = perf()
         times["tasks"] = t3 - t2
         lb, ub, C, l, u, pb = self._limit_bounds(state, bias)
