@@ -124,6 +124,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", default="results", help="report directory (default results/)")
     r.set_defaults(func=_report)
 
+    c = sub.add_parser(
+        "compare", help="two evaluations of the same trials, trial by trial",
+        description="Compares evaluation directory B against A (same task, robot, seed and time budget, so trial "
+                    "K of group G is the same trial in both): how many trials are identical and how many "
+                    "changed, the successes B gained and lost (with an exact sign test), cells left and unsafe "
+                    "events, and which spec.json settings differ.")
+    c.add_argument("a", help="evaluation directory A (the reference)")
+    c.add_argument("b", help="evaluation directory B")
+    c.add_argument("--json", action="store_true", help="print one JSON object instead")
+    c.set_defaults(func=_compare)
+
     pr = sub.add_parser(
         "prior", help="fit SCP's surface model and force reference from demonstrations, beside a checkpoint",
         description="Fits the surface encoding S(u, v) and the orientation prior on the in-contact tool poses of "
@@ -322,6 +333,14 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- report
+def _compare(args: argparse.Namespace) -> int:
+    from scp_wbc.eval.compare import compare_evaluations, format_comparison
+
+    c = compare_evaluations(args.a, args.b)
+    print(json.dumps(c.to_dict()) if args.json else format_comparison(c, args.a, args.b))
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from scp_wbc.eval.report import write_report
 

@@ -1,0 +1,164 @@
+"""Two evaluations of the same trials, trial by trial (``scp-wbc compare A B``).
+
+Two evaluation directories made with the same task, robot, seed and time budget hold the same
+trials: trial K of group G has the same stain layout and episode seed in both. What differs is
+what was changed between them (the method, its options, the checkpoint, the controller code).
+At a fixed latency a trial the change did not touch repeats exactly, so the comparison tells the
+trials it changed from those it left alone, and counts the successes it gained and lost; the
+exact two-sided sign test (McNemar's) on those says whether the difference could be chance.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: Record fields that measure the machine, not the trial: ignored when testing "identical".
+TIMING_FIELDS = ("rtf", "policy_ms", "wall_time")
+#: spec.json keys that must agree for two directories to hold the same trials.
+SAME_TRIALS_KEYS = ("task", "robot", "seed", "time_budget")
+
+
+class CompareError(ValueError):
+    """The two directories cannot be compared (missing files, other trials)."""
+
+
+@dataclass
+class Comparison:
+    """Trial-by-trial comparison of evaluation B against A on the trials both hold.
+
+    ``gained`` / ``lost``: (group, trial) that B cleaned and A did not / the reverse;
+    ``p_value``: exact two-sided sign test of gained against lost (1.0 when both are 0);
+    ``differences``: spec.json keys other than the trial-defining ones whose values differ.
+    """
+
+    common: int
+    only_a: int
+    only_b: int
+    identical: int
+    success_a: int
+    success_b: int
+    gained: list[tuple[int, int]] = field(default_factory=list)
+    lost: list[tuple[int, int]] = field(default_factory=list)
+    unsafe_a: int = 0
+    unsafe_b: int = 0
+    cells_left_a: int = 0
+    cells_left_b: int = 0
+    differences: dict[str, tuple[Any, Any]] = field(default_factory=dict)
+
+    @property
+    def changed(self) -> int:
+        return self.common - self.identical
+
+    @property
+    def p_value(self) -> float:
+        return sign_test(len(self.gained), len(self.lost))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"common": self.common, "only_a": self.only_a, "only_b": self.only_b,
+                "identical": self.identical, "changed": self.changed, "success_a": self.success_a,
+                "success_b": self.success_b, "gained": [list(t) for t in self.gained],
+                "lost": [list(t) for t in self.lost], "p_value": self.p_value, "unsafe_a": self.unsafe_a,
+                "unsafe_b": self.unsafe_b, "cells_left_a": self.cells_left_a, "cells_left_b": self.cells_left_b,
+                "differences": {k: list(v) for k, v in self.differences.items()}}
+
+
+def sign_test(gained: int, lost: int) -> float:
+    """Exact two-sided binomial sign test p-value of ``gained`` against ``lost`` (p = 1/2)."""
+    n = gained + lost
+    if n == 0:
+        return 1.0
+    k = min(gained, lost)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n
+    return min(1.0, 2.0 * tail)
+
+
+def load_trials(directory: str | Path) -> dict[tuple[int, int], dict[str, Any]]:
+    """``{(group, trial): record}`` from ``DIR/trials.jsonl`` (a line cut by a crash is skipped;
+    a trial recorded twice keeps its last record)."""
+    path = Path(directory) / "trials.jsonl"
+    if not path.is_file():
+        raise CompareError(f"{directory}: no trials.jsonl (not an evaluation directory)")
+    out: dict[tuple[int, int], dict[str, Any]] = {}
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+            out[(int(rec["group"]), int(rec["trial"]))] = rec
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
+def _spec(directory: str | Path) -> dict[str, Any]:
+    path = Path(directory) / "spec.json"
+    if not path.is_file():
+        raise CompareError(f"{directory}: no spec.json (not a closed-loop evaluation directory)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CompareError(f"{path}: not valid JSON ({exc})") from None
+
+
+def _identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    keys = (set(a) | set(b)) - set(TIMING_FIELDS)
+    return all(a.get(k) == b.get(k) for k in keys)
+
+
+def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
+    """Compare evaluation directory ``b`` against ``a`` on the trials both hold.
+
+    Raises :class:`CompareError` when either is not an evaluation directory or they were made
+    with another task, robot, seed or time budget (then trial K of group G is not the same trial).
+    """
+    spec_a, spec_b = _spec(a), _spec(b)
+    other = [k for k in SAME_TRIALS_KEYS if spec_a.get(k) != spec_b.get(k)]
+    if other:
+        raise CompareError(f"{a} and {b} do not hold the same trials: they differ in "
+                           + ", ".join(f"{k} ({spec_a.get(k)!r} vs {spec_b.get(k)!r})" for k in other))
+    differences = {k: (spec_a.get(k), spec_b.get(k)) for k in sorted(set(spec_a) | set(spec_b))
+                   if k not in SAME_TRIALS_KEYS + ("groups", "trials", "workers")
+                   and spec_a.get(k) != spec_b.get(k)}
+    ta, tb = load_trials(a), load_trials(b)
+    keys = sorted(set(ta) & set(tb))
+    c = Comparison(common=len(keys), only_a=len(set(ta) - set(tb)), only_b=len(set(tb) - set(ta)),
+                   identical=0, success_a=0, success_b=0, differences=differences)
+    for key in keys:
+        ra, rb = ta[key], tb[key]
+        c.identical += _identical(ra, rb)
+        sa, sb = bool(ra.get("success")), bool(rb.get("success"))
+        c.success_a += sa
+        c.success_b += sb
+        if sb and not sa:
+            c.gained.append(key)
+        elif sa and not sb:
+            c.lost.append(key)
+        c.unsafe_a += int(ra.get("unsafe_events") or 0)
+        c.unsafe_b += int(rb.get("unsafe_events") or 0)
+        c.cells_left_a += int(ra.get("cells_left") or 0)
+        c.cells_left_b += int(rb.get("cells_left") or 0)
+    return c
+
+
+def format_comparison(c: Comparison, a: str, b: str) -> str:
+    """A few lines of text: what differs, how many trials changed, the successes gained and lost."""
+    lines = [f"A = {a}", f"B = {b}"]
+    for k, (va, vb) in c.differences.items():
+        lines.append(f"  {k}: {va!r} -> {vb!r}")
+    if c.common == 0:
+        lines.append("no trial in common")
+        return "\n".join(lines)
+    lines.append(f"{c.common} trials in both ({c.only_a} only in A, {c.only_b} only in B): "
+                 f"{c.identical} identical, {c.changed} changed")
+    lines.append(f"success  A {c.success_a}/{c.common} ({c.success_a / c.common:.2f})   "
+                 f"B {c.success_b}/{c.common} ({c.success_b / c.common:.2f})")
+    lines.append(f"B gained {len(c.gained)}, lost {len(c.lost)} (sign test p = {c.p_value:.3f})")
+    if c.gained:
+        lines.append("  gained: " + " ".join(f"{g}/{k}" for g, k in c.gained))
+    if c.lost:
+        lines.append("  lost:   " + " ".join(f"{g}/{k}" for g, k in c.lost))
+    lines.append(f"cells left in all: A {c.cells_left_a}, B {c.cells_left_b}; "
+                 f"unsafe events: A {c.unsafe_a}, B {c.unsafe_b}")
+    return "\n".join(lines)

@@ -1,0 +1,75 @@
+"""scp-wbc compare: two evaluations of the same trials, trial by trial."""
+
+import json
+
+import pytest
+
+from scp_wbc.cli import main
+from scp_wbc.eval.compare import CompareError, compare_evaluations, format_comparison, sign_test
+
+
+def _write(d, spec, records, cut_line=False):
+    d.mkdir(parents=True)
+    (d / "spec.json").write_text(json.dumps(spec))
+    lines = [json.dumps(r) for r in records]
+    if cut_line:
+        lines.append('{"group": 0, "trial": 9, "succ')
+    (d / "trials.jsonl").write_text("\n".join(lines) + "\n")
+
+
+def _rec(g, k, success, cells_left=0, rtf=0.5, sim_time=10.0, unsafe=0):
+    return {"group": g, "trial": k, "success": success, "cells_left": cells_left, "rtf": rtf,
+            "sim_time": sim_time, "unsafe_events": unsafe, "policy_ms": 100.0 * rtf}
+
+
+SPEC = {"task": "windscreen", "robot": "iiwa14", "method": "scp", "seed": 0, "time_budget": 60.0,
+        "latency": 0.05, "groups": 2, "trials": 3, "method_options": []}
+
+
+def test_counts_identical_changed_gained_and_lost(tmp_path):
+    a = [_rec(0, 0, True), _rec(0, 1, False, 8, sim_time=60.0), _rec(0, 2, True),
+         _rec(1, 0, False, 3, sim_time=60.0, unsafe=1), _rec(1, 1, True)]
+    b = [_rec(0, 0, True, rtf=0.9),  # the same trial on a faster machine: identical
+         _rec(0, 1, True, sim_time=20.0),  # gained
+         _rec(0, 2, False, 2, sim_time=60.0),  # lost
+         _rec(1, 0, True, sim_time=30.0),  # gained
+         _rec(1, 2, True)]  # only in B
+    _write(tmp_path / "a", SPEC, a)
+    _write(tmp_path / "b", dict(SPEC, method_options=["lift_time=3.0"]), b, cut_line=True)
+    c = compare_evaluations(tmp_path / "a", tmp_path / "b")
+    assert (c.common, c.only_a, c.only_b) == (4, 1, 1)
+    assert (c.identical, c.changed) == (1, 3)
+    assert (c.success_a, c.success_b) == (2, 3)
+    assert c.gained == [(0, 1), (1, 0)] and c.lost == [(0, 2)]
+    assert (c.cells_left_a, c.cells_left_b) == (11, 2)
+    assert (c.unsafe_a, c.unsafe_b) == (1, 0)
+    assert c.differences == {"method_options": ([], ["lift_time=3.0"])}
+    text = format_comparison(c, "a", "b")
+    assert "1 identical, 3 changed" in text and "gained 2, lost 1" in text
+
+
+def test_sign_test_is_exact():
+    assert sign_test(0, 0) == 1.0
+    assert sign_test(5, 0) == pytest.approx(2 / 32)
+    assert sign_test(0, 10) == pytest.approx(2 / 1024)
+    assert sign_test(3, 3) == 1.0
+    assert sign_test(7, 2) == pytest.approx(2 * (1 + 9 + 36) / 512)
+
+
+def test_other_trials_are_refused(tmp_path, capsys):
+    _write(tmp_path / "a", SPEC, [_rec(0, 0, True)])
+    _write(tmp_path / "b", dict(SPEC, seed=1), [_rec(0, 0, True)])
+    with pytest.raises(CompareError, match="seed"):
+        compare_evaluations(tmp_path / "a", tmp_path / "b")
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "do not hold the same trials" in err[0]
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "missing")]) == 2
+
+
+def test_cli_json(tmp_path, capsys):
+    _write(tmp_path / "a", SPEC, [_rec(0, 0, False, 4, sim_time=60.0)])
+    _write(tmp_path / "b", SPEC, [_rec(0, 0, True)])
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["gained"] == [[0, 0]] and out["lost"] == [] and out["p_value"] == 1.0
