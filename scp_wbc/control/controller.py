@@ -26,10 +26,11 @@ class ControlStatus:
 
     ``solve_time`` (s) and ``iterations`` of the QP; ``active_limits`` names the binding rows
     (``"position[3]"``...); ``task_errors`` holds ``position`` (m), ``orientation`` (rad),
-    ``alignment`` (rad) and ``force`` (N, reference - estimate) where defined; ``sigma_min`` is the
-    smallest singular value of the tool Jacobian (nan where the singularity task is off); ``fallback`` is set
-    (with ``fallback_reason``) when the safe torque replaced the QP's; ``clipped`` when the final
-    torque had to be clipped to ``tau_max``; ``stage_times`` (s) per stage.
+    ``alignment`` (rad) and ``force`` (N, reference - estimate) where defined; ``sigma_min`` is
+    the smallest singular value of the tool Jacobian (nan while the singularity task is off);
+    ``fallback`` is set (with ``fallback_reason``) when the safe torque replaced the QP's;
+    ``clipped`` when the final torque had to be clipped to ``tau_max``; ``stage_times`` (s) per
+    stage.
     """
 
     solve_time: float = 0.0
@@ -50,9 +51,9 @@ class WholeBodyController:
     """Joint torques from a tool reference and the surface contact frame.
 
     Each :meth:`update` runs pinocchio once (:class:`RobotState`), advances the momentum observer,
-    stacks the active tasks (frame, normal alignment, posture, damping, singularity damping) into a least-squares cost
-    over ``qdd`` and the limits (position viability, velocity, torque) into bounds, solves one
-    dense QP and returns ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task)
+    stacks the active tasks (frame, normal alignment, posture, damping, singularity damping) into a
+    least-squares cost over ``qdd`` and the limits (position viability, velocity, torque) into
+    bounds, solves one dense QP and returns ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task)
     ``+ D dq`` (damping compensation). If the QP fails or anything is non-finite it returns the
     safe torque ``g + D dq - k_fb dq`` and flags ``fallback``. The torque is always clipped to
     ``tau_max``.

@@ -2,7 +2,9 @@
 near one, and what that buys the controller there."""
 
 import numpy as np
+import pytest
 
+from scp_wbc.config import ConfigError, from_dict
 from scp_wbc.control import ControllerConfig, Reference, RobotState, WholeBodyController
 from scp_wbc.control.tasks import SingularityDampingTask
 from scp_wbc.robot import load_robot
@@ -86,3 +88,14 @@ def test_bounds_the_joint_acceleration_a_singular_reference_asks_for():
         qdd.append(np.linalg.norm(st.qdd))
     assert sigma[-1] < 0.05
     assert qdd[1] < 0.3 * qdd[0]
+
+
+def test_singularity_block_is_read_strictly_and_applied():
+    cfg = from_dict(ControllerConfig, {"singularity": {"threshold": 0.2, "weight": 0.05}}, "task.yaml")
+    robot = load_robot("iiwa14")
+    ctrl = WholeBodyController(robot, cfg)
+    assert (ctrl.singularity_task.threshold, ctrl.singularity_task.weight) == (0.2, 0.05)
+    with pytest.raises(ConfigError, match="treshold"):
+        from_dict(ControllerConfig, {"singularity": {"treshold": 0.1}}, "task.yaml")
+    with pytest.raises(ConfigError, match="singularity.weight"):
+        from_dict(ControllerConfig, {"singularity": {"weight": -1.0}}, "task.yaml")
