@@ -20,9 +20,9 @@ class SingularityDampingTask(Task):
 
     Near a singularity the tool task asks for joint accelerations ~ 1 / sigma_i along ``v_i``
     (the iiwa's shoulder and wrist near q2 = q6 = 0 counter-rotate joints 1 / 3 and 5 / 7); the
-    row bounds them to about ``b / (2 sqrt(w_i))``, so the joints do not run into their velocity
-    limits, where the least-squares compromise would give up the other rows (the tool's distance
-    to the surface) too. The price is a tracking error along that one direction. Away from every
+    row bounds them to about ``b / (2 sqrt(w_i))``, so the joints run less into their velocity
+    limits, where the least-squares compromise gives up the other rows (the tool's distance to
+    the surface) too. The price is a tracking error along that one direction. Away from every
     singularity (all ``sigma_i >= threshold``) the task adds nothing at all.
 
     ``weight`` is in the units of the tool task's Hessian (m^2 per rad^2, like ``J^T J``);
