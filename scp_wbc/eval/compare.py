@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -77,29 +77,23 @@ def sign_test(gained: int, lost: int) -> float:
 
 
 def load_trials(directory: str | Path) -> dict[tuple[int, int], dict[str, Any]]:
-    """``{(group, trial): record}`` from ``DIR/trials.jsonl`` (a line cut by a crash is skipped;
-    a trial recorded twice keeps its last record)."""
+    """``{(group, trial): record}`` from ``DIR/trials.jsonl`` (see
+    :func:`~scp_wbc.eval.loop_eval.read_trials`)."""
+    from scp_wbc.eval.loop_eval import read_trials
+
     path = Path(directory) / "trials.jsonl"
     if not path.is_file():
         raise CompareError(f"{directory}: no trials.jsonl (not an evaluation directory)")
-    out: dict[tuple[int, int], dict[str, Any]] = {}
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-            out[(int(rec["group"]), int(rec["trial"]))] = rec
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            continue
-    return out
+    return read_trials(path)
 
 
 def _spec(directory: str | Path) -> dict[str, Any]:
-    path = Path(directory) / "spec.json"
-    if not path.is_file():
-        raise CompareError(f"{directory}: no spec.json (not a closed-loop evaluation directory)")
+    from scp_wbc.eval.loop_eval import load_spec
+
     try:
-        return json.loads(path.read_text())
+        return asdict(load_spec(directory))
     except json.JSONDecodeError as exc:
-        raise CompareError(f"{path}: not valid JSON ({exc})") from None
+        raise CompareError(f"{directory}/spec.json: not valid JSON ({exc})") from None
 
 
 def _identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
@@ -110,8 +104,9 @@ def _identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
 def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
     """Compare evaluation directory ``b`` against ``a`` on the trials both hold.
 
-    Raises :class:`CompareError` when either is not an evaluation directory or they were made
-    with another task, robot, seed or time budget (then trial K of group G is not the same trial).
+    Raises FileNotFoundError when either has no ``spec.json``, :class:`CompareError` when either
+    has no ``trials.jsonl`` or they were made with another task, robot, seed or time budget (then
+    trial K of group G is not the same trial).
     """
     spec_a, spec_b = _spec(a), _spec(b)
     other = [k for k in SAME_TRIALS_KEYS if spec_a.get(k) != spec_b.get(k)]

@@ -142,18 +142,23 @@ def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
             "ended": res.ended, "policy_ms": res.timing.get("policy", {}).get("mean_ms")}
 
 
-def _done_trials(path: Path, spec: EvalSpec) -> dict[tuple[int, int], dict[str, Any]]:
+def read_trials(path: Path) -> dict[tuple[int, int], dict[str, Any]]:
+    """``{(group, trial): record}`` from a ``trials.jsonl`` (none if the file is missing); a line cut
+    by a crash or without its group and trial is skipped, a trial recorded twice keeps its last."""
     done: dict[tuple[int, int], dict[str, Any]] = {}
     if not path.is_file():
         return done
     for line in path.read_text().splitlines():
         try:
             rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut by a crash
-        if rec.get("group", -1) < spec.groups and rec.get("trial", -1) < spec.trials:
             done[(int(rec["group"]), int(rec["trial"]))] = rec
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue
     return done
+
+
+def _done_trials(path: Path, spec: EvalSpec) -> dict[tuple[int, int], dict[str, Any]]:
+    return {key: rec for key, rec in read_trials(path).items() if key[0] < spec.groups and key[1] < spec.trials}
 
 
 def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
