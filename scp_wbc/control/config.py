@@ -179,6 +179,32 @@ class LimitsConfig:
 
 
 @dataclass
+class ApproachLimitConfig:
+    """How fast the tool may move into the surface
+    (:class:`~scp_wbc.control.limits.SurfaceApproachLimit`; needs a contact frame).
+
+    The allowed speed towards the surface is ``sqrt(touch_speed^2 + 2 approach_decel d) -
+    touch_speed f / force_limit`` (m/s; ``d`` m the tool's height above the contact frame's
+    tangent plane, ``f`` N the estimated normal force, ``approach_decel`` m/s^2 the braking
+    deceleration): the tool touches at ``touch_speed`` and stops pressing at ``force_limit``.
+    ``brake_time`` s is the time constant with which the normal velocity is brought back under it. The QP is solved with the row only when its
+    solution without it breaks the bound, so while the bound holds nothing changes.
+    """
+
+    active: bool = True
+    touch_speed: float = 0.05
+    approach_decel: float = 1.5
+    force_limit: float = 30.0
+    brake_time: float = 0.05
+
+    def validate(self, source: str) -> None:
+        check_range(source, "controller.approach_limit.touch_speed", self.touch_speed, 1e-4, 10.0)
+        check_range(source, "controller.approach_limit.approach_decel", self.approach_decel, 1e-3, 100.0)
+        check_range(source, "controller.approach_limit.force_limit", self.force_limit, 1e-3)
+        check_range(source, "controller.approach_limit.brake_time", self.brake_time, 1e-3, 10.0)
+
+
+@dataclass
 class EstimatorConfig:
     """Generalised momentum observer (:class:`~scp_wbc.control.estimation.MomentumObserver`).
 
@@ -247,6 +273,7 @@ class ControllerConfig:
     damping: DampingConfig = field(default_factory=DampingConfig)
     singularity: SingularityConfig = field(default_factory=SingularityConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
+    approach_limit: ApproachLimitConfig = field(default_factory=ApproachLimitConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
     regularisation: float = 1e-8

@@ -11,7 +11,7 @@ import numpy as np
 from scp_wbc.control.config import ControllerConfig
 from scp_wbc.control.estimation import MomentumObserver
 from scp_wbc.control.impedance import CartesianImpedance
-from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVelocityLimit
+from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVelocityLimit, SurfaceApproachLimit
 from scp_wbc.control.qp import DenseQP
 from scp_wbc.control.reference import ContactFrame, Reference, surface_rotation
 from scp_wbc.control.state import RobotState
@@ -25,7 +25,9 @@ class ControlStatus:
     """What happened in one tick.
 
     ``solve_time`` (s) and ``iterations`` of the QP; ``active_limits`` names the binding rows
-    (``"position[3]"``...); ``task_errors`` holds ``position`` (m), ``orientation`` (rad),
+    (``"position[3]"``..., ``"approach"`` when the surface approach limit bound the solution,
+    ``"approach (infeasible)"`` when the QP with it had no solution and the one without it was
+    kept); ``task_errors`` holds ``position`` (m), ``orientation`` (rad),
     ``alignment`` (rad) and ``force`` (N, reference - estimate) where defined; ``sigma_min`` is
     the smallest singular value of the tool Jacobian (nan while the singularity task is off);
     ``fallback`` is set (with ``fallback_reason``) when the safe torque replaced the QP's;
@@ -53,7 +55,8 @@ class WholeBodyController:
     Each :meth:`update` runs pinocchio once (:class:`RobotState`), advances the momentum observer,
     stacks the active tasks (frame, normal alignment, posture, damping, singularity damping) into a
     least-squares cost over ``qdd`` and the limits (position viability, velocity, torque) into
-    bounds, solves one dense QP and returns ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task)
+    bounds, solves one dense QP (again with the surface approach limit's row when the first solution
+    breaks it) and returns ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task)
     ``+ D dq`` (damping compensation). If the QP fails or anything is non-finite it returns the
     safe torque ``g + D dq - k_fb dq`` and flags ``fallback``. The torque is always clipped to
     ``tau_max``.
@@ -74,6 +77,7 @@ class WholeBodyController:
         self.damping_task = DampingTask()
         self.singularity_task = SingularityDampingTask()
         self.qp: DenseQP | None = None
+        self._qp_approach: DenseQP | None = None
         self.configure(self.config)
         self._last_tau = robot.gravity(robot.q_home)
         self._was_active = False
@@ -108,6 +112,8 @@ class WholeBodyController:
         self.position_limit = JointPositionLimit(r.q_min, r.q_max, r.a_max, lim.position_margin, lim.brake_fraction)
         self.velocity_limit = JointVelocityLimit(r.v_max, lim.velocity_margin)
         self.torque_limit = JointTorqueLimit(r.tau_max, lim.torque_margin)
+        al = c.approach_limit
+        self.approach_limit = SurfaceApproachLimit(al.touch_speed, al.approach_decel, al.force_limit, al.brake_time)
         self.estimator = MomentumObserver(r, c.estimator.gain, c.estimator.pinv_damping, c.estimator.force_only,
                                           c.estimator.model_joint_damping)
         ic = c.impedance
@@ -116,7 +122,9 @@ class WholeBodyController:
         backend = self._backend or c.backend
         if self.qp is None or self.qp.backend != backend:
             self.qp = DenseQP(self.n, self.n, backend, c.qp_eps, c.qp_max_iter)
-        self.qp.eps, self.qp.max_iter = c.qp_eps, c.qp_max_iter
+            self._qp_approach = DenseQP(self.n, self.n + 1, backend, c.qp_eps, c.qp_max_iter)
+        for qp in (self.qp, self._qp_approach):
+            qp.eps, qp.max_iter = c.qp_eps, c.qp_max_iter
         self._damp_comp = r.damping.copy() if c.compensate_joint_damping else np.zeros(self.n)
         self._reg = c.regularisation * np.eye(self.n)
         self._tau_active = self.torque_limit.tau_lim * (1.0 - 1e-6)
@@ -139,6 +147,7 @@ class WholeBodyController:
         self.estimator.reset()
         self.force_task.reset()
         self.qp.reset()
+        self._qp_approach.reset()
         self._was_active = False
         self._tared = False
         self.state.update(np.asarray(q, float), np.zeros(self.n))
@@ -225,6 +234,7 @@ class WholeBodyController:
         ft.set_surface_rotation(R_s)
         force_on = in_contact and c.force.active
         ft.normal_free = force_on
+        f_cmd = 0.0
         if force_on:
             ftask = self.force_task
             ftask.set_contact(contact.point, R_s[:, 2])
@@ -283,6 +293,9 @@ class WholeBodyController:
             times["qp"] = 0.0
             return self._fallback(status, "qp failed (injected)", dq)
         res = self.qp.solve(H, g, C, l, u, lb, ub)
+        approach = ""
+        if res.success and contact is not None and c.approach_limit.active:
+            res, approach = self._approach_solve(res, state, contact, R_s[:, 2], f_cmd, (H, g, C, l, u, lb, ub))
         t5 = perf()
         times["qp"] = t5 - t4
         status.solve_time, status.iterations = res.solve_time, res.iterations
@@ -292,9 +305,31 @@ class WholeBodyController:
         status.qdd = qdd
         tau = state.M @ qdd + state.h + bias
         self._record_active(status, qdd, lb, ub, tau, pb)
+        if approach:
+            status.active_limits.append(approach)
         out = self._finish(tau, status)
         times["output"] = perf() - t5
         return out
+
+    def _approach_solve(self, res, state: RobotState, contact: ContactFrame, normal: np.ndarray, f_cmd: float,
+                        problem: tuple) -> tuple:
+        """Check the first solution against the surface approach limit; when it breaks it, solve
+        again with the limit's row. Returns (result, name for ``active_limits`` or "")."""
+        al = self.approach_limit
+        al.set_contact(contact.point, normal, self.estimator.normal_force(normal), f_cmd)
+        row = al.compute_bounds(state, self.dt)
+        lower = float(row.lower[0])
+        if float(row.C[0] @ res.x) >= lower - 1e-9 * max(1.0, abs(lower)):
+            return res, ""
+        H, g, C, l, u, lb, ub = problem
+        res2 = self._qp_approach.solve(H, g, np.vstack([C, row.C]), np.concatenate([l, row.lower]),
+                                       np.concatenate([u, row.upper]), lb, ub)
+        if not res2.success:  # the joint limits come first: keep the solution that respects them
+            res.solve_time += res2.solve_time
+            return res, "approach (infeasible)"
+        res2.solve_time += res.solve_time
+        res2.iterations += res.iterations
+        return res2, "approach"
 
     def _limit_bounds(self, state: RobotState, bias: np.ndarray):
         """Box bounds (position viability and velocity) and torque rows for this tick."""

@@ -116,6 +116,7 @@ class Segment:
     alphas: np.ndarray  # (K,3)
     force: np.ndarray | None = None  # (K,) N, NaN where no force regulation
     normals: np.ndarray | None = None  # (K,3) surface normal (free side) at the reference
+    surface_points: np.ndarray | None = None  # (K,3) surface point under the reference (else the reference)
     contact: np.ndarray | None = None  # (K,) bool, reference on the surface
     stiffness: np.ndarray | None = None  # (K,6) impedance stiffness in the tool frame
     virtual_targets: np.ndarray | None = None  # (K,3) world
@@ -154,7 +155,8 @@ class Segment:
         active = bool(self.contact[k]) if self.contact is not None else False
         normal = self.normals[k].copy() if self.normals is not None else None
         cmd = Command(pose=pose, twist=twist, accel=accel, force_normal=f,
-                      contact_point=self.positions[k].copy() if normal is not None else None,
+                      contact_point=(None if normal is None else self.positions[k].copy()
+                                     if self.surface_points is None else self.surface_points[k].copy()),
                       contact_normal=normal, contact_active=active)
         if self.stiffness is not None:
             cmd.mode = "impedance"

@@ -481,7 +481,8 @@ class SCPMethod(Method):
         than ``free_distance[1]`` above S, or the reference is within ``free_distance[0]`` above
         S (or below it); while the tool touches, on from the start until the reference first
         rises ``free_distance[0]`` off S. Where ``lifting`` (K,) bool, the lift-off band
-        ``lift_distance`` takes the place of ``free_distance``.
+        ``lift_distance`` takes the place of ``free_distance``. Sets ``seg.surface_points``, the
+        point of S under each sample of the reference.
         """
         K = len(seg)
         sub = np.unique(np.concatenate([np.arange(0, K, 20), [K - 1]]))
@@ -508,6 +509,11 @@ class SCPMethod(Method):
             n_up /= np.maximum(np.linalg.norm(n_up, axis=1, keepdims=True), 1e-12)
             seg.positions = seg.positions + up[:, None] * n_up
             d = d + up[sub]
+        # the point of S under the reference (the controller's contact frame; where S is not
+        # trustworthy, the reference itself as before)
+        P_sub = np.where(valid[:, None], seg.positions[sub] - d[:, None] * Ns, np.nan)
+        P_dense = np.stack([np.interp(ts, ks, P_sub[:, i]) for i in range(3)], axis=1)
+        seg.surface_points = np.where(np.isfinite(P_dense), P_dense, seg.positions)
         near = np.interp(ts, ts[sub], (valid & (d < d_on)).astype(float)) > 0.5
         off = np.interp(ts, ts[sub], (valid & (d >= d_on)).astype(float)) > 0.5
         far = np.interp(ts, ts[sub], (valid & (d >= d_far)).astype(float)) > 0.5

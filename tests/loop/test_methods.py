@@ -133,6 +133,10 @@ def test_scp_keeps_approach_intents_in_free_space(plane_prior):
     assert np.all(seg.positions[:, 2] > 0.19)
     assert not m.reference(1.0).contact_active
     assert m.reference(1.0).force_normal is None
+    # the contact frame is S under the reference (the controller's approach limit measures the
+    # tool's height from it), not the reference 5 cm above S
+    cmd = m.reference(1.0)
+    np.testing.assert_allclose(cmd.contact_point, [cmd.pose[0, 3], cmd.pose[1, 3], 0.15], atol=1e-3)
 
 
 def test_scp_keeps_force_regulation_through_a_lift_off_until_the_reference_is_off(plane_prior):
