@@ -3,7 +3,8 @@
 All three run in this process on the same robot URDF and the same moving tool target. Our tick
 is ``WholeBodyController.update`` (pinocchio update, observer, tasks, limits, QP, output) in the
 full contact configuration (frame, normal-alignment, force, posture and damping tasks; position,
-velocity and torque limits); the state comes from integrating the rigid-body dynamics (ABA) with
+velocity and torque limits, and the surface approach limit's check; ``tick_no_approach_limit``
+without that check); the state comes from integrating the rigid-body dynamics (ABA) with
 the returned torques, outside the timed region. mink: one ``solve_ik`` call (velocity IK with a
 FrameTask, configuration and velocity limits) plus integration, on ``mink.Configuration`` of the
 MuJoCo model of the URDF. placo: one ``DynamicsSolver.solve(True)`` with a frame task, a joints
@@ -39,10 +40,13 @@ def _target(T0: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
     return T, twist
 
 
-def _ours(robot, ticks: int, backend: str, contact: bool) -> tuple[list[float], dict[str, list[float]]]:
+def _ours(robot, ticks: int, backend: str, contact: bool,
+          approach: bool = True) -> tuple[list[float], dict[str, list[float]]]:
     from scp_wbc.control import ContactFrame, ControllerConfig, Reference, WholeBodyController
 
-    ctrl = WholeBodyController(robot, ControllerConfig(), dt=1e-3, backend=backend)
+    cfg = ControllerConfig()
+    cfg.approach_limit.active = approach
+    ctrl = WholeBodyController(robot, cfg, dt=1e-3, backend=backend)
     ctrl.reset(robot.q_home)
     model, data = robot.model, robot.model.createData()
     q, dq = robot.q_home.copy(), np.zeros(robot.n)
@@ -142,8 +146,10 @@ def run(args: argparse.Namespace) -> list[dict]:
     us = 1e6
     times, stages = _ours(robot, ticks, backend, contact=True)
     free, _ = _ours(robot, ticks, backend, contact=False)
+    no_approach, _ = _ours(robot, ticks, backend, contact=True, approach=False)
     out = [figure(BENCH, "tick_median", median(times) * us, "us", backend=backend, **extra),
            figure(BENCH, "tick_p99", percentile(times, 99) * us, "us", backend=backend, **extra),
+           figure(BENCH, "tick_no_approach_limit_median", median(no_approach) * us, "us", backend=backend, **extra),
            figure(BENCH, "tick_free_space_median", median(free) * us, "us", backend=backend, **extra)]
     for name, v in stages.items():
         out.append(figure(BENCH, f"stage_{name}_median", median(v) * us, "us", **extra))

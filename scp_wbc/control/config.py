@@ -187,7 +187,11 @@ class ApproachLimitConfig:
     touch_speed f / force_limit`` (m/s; ``d`` m the tool's height above the contact frame's
     tangent plane, ``f`` N the estimated normal force, ``approach_decel`` m/s^2 the braking
     deceleration): the tool touches at ``touch_speed`` and stops pressing at ``force_limit``.
-    ``brake_time`` s is the time constant with which the normal velocity is brought back under it. The QP is solved with the row only when its
+    ``brake_time`` s is the time constant with which the normal velocity is brought back under it.
+    The row predicts the normal acceleration from the QP's joint accelerations plus what the QP
+    does not see: the force task's push and the estimated normal contact force, or with
+    ``external_torque`` the momentum observer's whole external joint torque (friction and moments
+    of the contact too). The QP is solved with the row only when its
     solution without it breaks the bound, so while the bound holds nothing changes.
     """
 
@@ -196,6 +200,7 @@ class ApproachLimitConfig:
     approach_decel: float = 1.5
     force_limit: float = 30.0
     brake_time: float = 0.05
+    external_torque: bool = False
 
     def validate(self, source: str) -> None:
         check_range(source, "controller.approach_limit.touch_speed", self.touch_speed, 1e-4, 10.0)

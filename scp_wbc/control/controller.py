@@ -12,7 +12,7 @@ from scp_wbc.control.config import ControllerConfig
 from scp_wbc.control.estimation import MomentumObserver
 from scp_wbc.control.impedance import CartesianImpedance
 from scp_wbc.control.limits import JointPositionLimit, JointTorqueLimit, JointVelocityLimit, SurfaceApproachLimit
-from scp_wbc.control.qp import DenseQP
+from scp_wbc.control.qp import DenseQP, QPResult
 from scp_wbc.control.reference import ContactFrame, Reference, surface_rotation
 from scp_wbc.control.state import RobotState
 from scp_wbc.control.tasks import (ContactForceTask, DampingTask, FrameTask, NormalAlignmentTask, PostureTask,
@@ -311,12 +311,13 @@ class WholeBodyController:
         times["output"] = perf() - t5
         return out
 
-    def _approach_solve(self, res, state: RobotState, contact: ContactFrame, normal: np.ndarray, f_cmd: float,
-                        problem: tuple) -> tuple:
+    def _approach_solve(self, res: QPResult, state: RobotState, contact: ContactFrame, normal: np.ndarray,
+                        f_cmd: float, problem: tuple) -> tuple[QPResult, str]:
         """Check the first solution against the surface approach limit; when it breaks it, solve
         again with the limit's row. Returns (result, name for ``active_limits`` or "")."""
         al = self.approach_limit
-        al.set_contact(contact.point, normal, self.estimator.normal_force(normal), f_cmd)
+        al.set_contact(contact.point, normal, self.estimator.normal_force(normal), f_cmd,
+                       self.estimator.external_torque if self.config.approach_limit.external_torque else None)
         row = al.compute_bounds(state, self.dt)
         lower = float(row.lower[0])
         if float(row.C[0] @ res.x) >= lower - 1e-9 * max(1.0, abs(lower)):

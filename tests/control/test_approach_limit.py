@@ -26,7 +26,8 @@ def test_allowed_speed_falls_with_height_and_force():
 
 def test_row_is_the_normal_acceleration_plus_the_unseen_forces(robot):
     """``C qdd`` + drift + lam (f - f_cmd) is n . (tool acceleration) under forward dynamics with
-    the force task's torque and the contact force both applied."""
+    the force task's torque and the contact force both applied; with the external joint torque
+    given, under any external wrench."""
     from scp_wbc.control import RobotState
 
     q = robot.q_home + np.linspace(-0.1, 0.1, robot.n)
@@ -52,6 +53,17 @@ def test_row_is_the_normal_acceleration_plus_the_unseen_forces(robot):
     shift = -(s + v_n) / lim.brake_time - ds - b.lower[0]  # = n . dJdq + lam (f - f_cmd)
     assert float(b.C[0] @ qdd) + shift == pytest.approx(a_n_real, rel=1e-6, abs=1e-6)
     assert lim.height(state) == pytest.approx(0.01)
+    # with the observer's external torque: a contact wrench with friction and a moment, which the
+    # normal force alone does not describe
+    wrench = np.array([3.0, -2.0, 0.0, 0.1, 0.0, -0.2]) + np.concatenate([n * f, np.zeros(3)])
+    tau_ext = state.J.T @ wrench
+    lim.set_contact(state.p - 0.01 * n, n, f, f_cmd, external_torque=tau_ext)
+    b2 = lim.compute_bounds(state, 1e-3)
+    qdd_real = pin.aba(model, data, q, dq, tau + tau_ext)
+    a_n_real = float(n @ (Jv @ qdd_real + state.dJdq[:3]))
+    shift = -(s + v_n) / lim.brake_time - ds - b2.lower[0]
+    assert float(b2.C[0] @ qdd) + shift == pytest.approx(a_n_real, rel=1e-6, abs=1e-6)
+    assert abs(b2.lower[0] - b.lower[0]) > 0.01  # the friction and moment matter here
 
 
 def _dive(robot, limit_on: bool, force_on: bool = False, height: float = 0.06, depth: float = 0.04,
@@ -186,5 +198,6 @@ def test_approach_limit_block_is_read_strictly():
     assert (ctrl.approach_limit.touch_speed, ctrl.approach_limit.force_limit) == (0.02, 25.0)
     with pytest.raises(ConfigError, match="approach_limit"):
         from_dict(ControllerConfig, {"approach_limit": {"touch_sped": 0.02}}, "task.yaml")
+    assert not cfg.approach_limit.external_torque
     with pytest.raises(ConfigError, match="approach_limit.brake_time"):
         from_dict(ControllerConfig, {"approach_limit": {"brake_time": 0.0}}, "task.yaml")

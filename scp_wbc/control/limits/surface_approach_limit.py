@@ -29,15 +29,18 @@ class SurfaceApproachLimit(Limit):
     ``v_n + s(d, f)``, which is kept from going negative: one row ``C qdd >= lower`` on the normal
     acceleration the robot will have::
 
-        n . (J_v qdd + Jdot_v dq) + lam (f - f_cmd) >= -(s + v_n) / brake_time - (ds/dd) v_n
+        n . (J_v qdd + Jdot_v dq) + n^T J_v M^-1 (tau_ext - J_v^T n f_cmd) >= -(s + v_n) / brake_time - (ds/dd) v_n
 
     ``ds/dd`` is ``approach_decel / sqrt(...)`` above the plane and 0 below it: the bound tightens
     as the tool comes down and the row brakes for that too, so a tool that starts within the bound
-    rides it down at ``approach_decel`` and touches at ``touch_speed``. ``lam = n^T J_v M^-1 J_v^T
-    n`` (1/kg) turns the forces the QP does not see into acceleration along n: the contact force f
-    pushes the tool out, the force task's command ``f_cmd`` (its torque is added beside the QP)
-    pushes it in; without that term a tool that starts pressing before it touches is accelerated
-    into the surface by the whole command. The height is measured from the tangent plane at
+    rides it down at ``approach_decel`` and touches at ``touch_speed``. The last term on the left
+    is the normal acceleration from the joint torques the QP does not see, ``n^T J_v M^-1
+    (tau_ext - J_v^T n f_cmd)``: the force task's command ``f_cmd`` (its torque is added beside the
+    QP) pushes the tool in, and the external torque ``tau_ext`` (the momentum observer's estimate:
+    the contact's normal force, its friction and moments) acts as it will. Without it a tool that
+    starts pressing before it touches is accelerated into the surface by the whole command. With
+    no external torque given, ``tau_ext = J_v^T n f`` (``lam (f - f_cmd)``, ``lam = n^T J_v M^-1
+    J_v^T n`` 1/kg). The height is measured from the tangent plane at
     ``p_c``: on a curved surface it is approximate when the tool is far from ``p_c``.
 
     Call :meth:`set_contact` each tick before :meth:`compute_bounds`.
@@ -53,12 +56,16 @@ class SurfaceApproachLimit(Limit):
         self.normal = np.array([0.0, 0.0, 1.0])
         self.force = 0.0
         self.force_command = 0.0
+        self.external_torque: np.ndarray | None = None
 
-    def set_contact(self, point: np.ndarray, normal: np.ndarray, force: float, force_command: float = 0.0) -> None:
+    def set_contact(self, point: np.ndarray, normal: np.ndarray, force: float, force_command: float = 0.0,
+                    external_torque: np.ndarray | None = None) -> None:
         """Surface point (3,) and unit normal (3,) at the tool (world, m); estimated normal force
-        and the force task's command (N, pushing into the surface; 0 while force control is off)."""
+        and the force task's command (N, pushing into the surface; 0 while force control is off);
+        the estimated external joint torque (n,) N m, or None to count the normal force only."""
         self.point, self.normal = point, normal
         self.force, self.force_command = max(float(force), 0.0), float(force_command)
+        self.external_torque = external_torque
 
     def allowed_speed(self, height: float, force: float) -> float:
         """``s(d, f)`` (m/s) for a height ``d`` (m) above the surface and a normal force (N)."""
@@ -74,11 +81,15 @@ class SurfaceApproachLimit(Limit):
         n = self.normal
         Jn = n @ state.J[:3]  # (n,)
         v_n = float(Jn @ state.dq)
-        lam = float(Jn @ np.linalg.solve(state.M, Jn))
+        x = np.linalg.solve(state.M, Jn)  # M^-1 J_v^T n (M is symmetric)
+        lam = float(Jn @ x)
+        if self.external_torque is None:
+            unseen = lam * (self.force - self.force_command)
+        else:
+            unseen = float(x @ self.external_torque) - lam * self.force_command
         d = self.height(state)
         s = self.allowed_speed(d, self.force)
         v = self.touch_speed
         ds = self.approach_decel * v_n / math.sqrt(v * v + 2.0 * self.approach_decel * d) if d > 0.0 else 0.0
-        lower = (-(s + v_n) / self.brake_time - ds - float(n @ state.dJdq[:3])
-                 - lam * (self.force - self.force_command))
+        lower = -(s + v_n) / self.brake_time - ds - float(n @ state.dJdq[:3]) - unseen
         return Bounds(Jn[None, :], np.array([lower]), np.array([UNBOUNDED]))
