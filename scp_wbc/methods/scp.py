@@ -509,9 +509,11 @@ class SCPMethod(Method):
             n_up /= np.maximum(np.linalg.norm(n_up, axis=1, keepdims=True), 1e-12)
             seg.positions = seg.positions + up[:, None] * n_up
             d = d + up[sub]
-        # the point of S under the reference (the controller's contact frame; where S is not
-        # trustworthy, the reference itself as before)
-        P_sub = np.where(valid[:, None], seg.positions[sub] - d[:, None] * Ns, np.nan)
+        # the point of S under the reference: the controller's contact frame, from which its
+        # approach limit measures the tool's height. Outside the demonstrated region S is
+        # extrapolated, but it is still a far better guess of the surface than the reference
+        # (which may hover there); only where the projection failed does the reference stand in
+        P_sub = np.where(np.isfinite(d)[:, None], seg.positions[sub] - d[:, None] * Ns, np.nan)
         P_dense = np.stack([np.interp(ts, ks, P_sub[:, i]) for i in range(3)], axis=1)
         seg.surface_points = np.where(np.isfinite(P_dense), P_dense, seg.positions)
         near = np.interp(ts, ts[sub], (valid & (d < d_on)).astype(float)) > 0.5

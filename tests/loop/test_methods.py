@@ -137,6 +137,12 @@ def test_scp_keeps_approach_intents_in_free_space(plane_prior):
     # tool's height from it), not the reference 5 cm above S
     cmd = m.reference(1.0)
     np.testing.assert_allclose(cmd.contact_point, [cmd.pose[0, 3], cmd.pose[1, 3], 0.15], atol=1e-3)
+    # also beyond the demonstrated region (x up to 0.65 here), where S is extrapolated
+    m.reset(None, _state((0.7, 0.0, 0.2)), 0.0)
+    m.plan(_line_intents(z=0.2, start=(0.7, 0.0), speed=0.0), _state((0.7, 0.0, 0.2)), 0.05)
+    cmd = m.reference(1.0)
+    assert cmd.pose[0, 3] > 0.66 and cmd.pose[2, 3] > 0.19
+    np.testing.assert_allclose(cmd.contact_point, [cmd.pose[0, 3], cmd.pose[1, 3], 0.15], atol=3e-3)
 
 
 def test_scp_keeps_force_regulation_through_a_lift_off_until_the_reference_is_off(plane_prior):
