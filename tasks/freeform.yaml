@@ -49,6 +49,10 @@ controller:
   normal_alignment: {weight: 1.0, kp: 400.0}
   force: {force_ref: 10.0, kp: 0.3, ki: 8.0, leak: 0.5, max_force: 40.0}
   posture: {weight: 0.001, kp: 25.0}
+  # off here: the limit measures the tool's height from the tangent plane of SCP's surface model
+  # under the reference, which on the bumps and saddles misjudges it; with it SCP cleaned 8 of the
+  # 20 trials it cleaned 13 of without it (README, "the surface approach limit")
+  approach_limit: {active: false}
 approach: {height: 0.05, xy: [0.0, 0.0]}
 episode: {time_budget: 50.0, policy_hz: 10.0, record_hz: 120.0}
 # the fixed cameras stand close enough that the surface fills about two thirds of their view

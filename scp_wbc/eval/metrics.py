@@ -158,6 +158,18 @@ def contact_loss_fraction(log: RunLog, settle: float = 0.3) -> float:
     return float(np.mean(~np.asarray(log.in_contact, bool)[m]))
 
 
+def touchdown_speeds(log: RunLog) -> np.ndarray:
+    """Speed (m/s, > 0 into the surface) at which the tool met the surface, one per contact
+    onset: the drop of ``surface_distance`` from the last record before the contact to the
+    first one in it, over their time step."""
+    c = np.asarray(log.in_contact, bool)
+    if len(c) < 2:
+        return np.zeros(0)
+    d, t = np.asarray(log.surface_distance, float), np.asarray(log.time, float)
+    on = np.flatnonzero(c[1:] & ~c[:-1]) + 1
+    return (d[on - 1] - d[on]) / (t[on] - t[on - 1])
+
+
 FAILURE_MODES = ("unsafe", "stalled_on_surface", "stalled_off_surface")
 
 

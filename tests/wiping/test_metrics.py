@@ -5,7 +5,8 @@ import pytest
 
 from scp_wbc.eval.log import RunLog, RunLogError
 from scp_wbc.eval.metrics import (aggregate, awt, contact_loss_fraction, curvature_profile, failure_mode,
-                                  last_removal_time, peak_force, sae, success, trial_metrics, acceleration_profile)
+                                  last_removal_time, peak_force, sae, success, touchdown_speeds, trial_metrics,
+                                  acceleration_profile)
 
 
 def make_log(T=121, dt=1 / 120, **over):
@@ -82,6 +83,17 @@ def test_contact_loss_fraction_and_peak_force():
     assert contact_loss_fraction(log) == pytest.approx(expected)
     assert expected == pytest.approx(12 / np.sum(m), abs=1e-12)
     assert peak_force(log) == pytest.approx(12.0)
+
+
+def test_touchdown_speeds_one_per_contact_onset():
+    """Two landings, at 0.06 and 0.12 m/s, with a lift in between."""
+    T = 240
+    t = np.arange(T) / 120
+    d = np.select([t < 0.5, t < 1.0, t < 1.25], [0.03 - 0.06 * t, np.zeros(T), np.full(T, 0.03)],
+                  np.maximum(0.0, 0.03 - 0.12 * (t - 1.25)))
+    log = make_log(T=T, time=t, surface_distance=d, in_contact=d <= 1e-12)
+    np.testing.assert_allclose(touchdown_speeds(log), [0.06, 0.12], rtol=1e-6)
+    assert len(touchdown_speeds(make_log(T=T, time=t, surface_distance=d, in_contact=np.zeros(T, bool)))) == 0
 
 
 def test_aggregate_over_groups():
