@@ -143,6 +143,11 @@ class Segment:
         w = self.omegas[k] if moving else np.zeros(3)
         return self.positions[k].copy(), self.quats[k].copy(), v.copy(), w.copy()
 
+    @property
+    def _contact_points(self) -> np.ndarray:
+        """(K,3) the contact frame's points: the surface under the reference, else the reference."""
+        return self.positions if self.surface_points is None else self.surface_points
+
     def command(self, t: float) -> Command:
         k = self.index(t)
         moving = self.t0 - 0.5 * self.dt <= t <= self.t_end + 0.5 * self.dt
@@ -155,8 +160,7 @@ class Segment:
         active = bool(self.contact[k]) if self.contact is not None else False
         normal = self.normals[k].copy() if self.normals is not None else None
         cmd = Command(pose=pose, twist=twist, accel=accel, force_normal=f,
-                      contact_point=(None if normal is None else self.positions[k].copy()
-                                     if self.surface_points is None else self.surface_points[k].copy()),
+                      contact_point=None if normal is None else self._contact_points[k].copy(),
                       contact_normal=normal, contact_active=active)
         if self.stiffness is not None:
             cmd.mode = "impedance"
