@@ -124,6 +124,10 @@ def check_limits(robot: RobotModel) -> CheckLine:
         f"{robot.n} joints, position {np.degrees(robot.q_max - robot.q_min).min():.0f}-"
         f"{np.degrees(robot.q_max - robot.q_min).max():.0f} deg ranges, velocity <= {robot.v_max.max():.2f} rad/s, "
         f"effort <= {robot.tau_max.max():.0f} N m")
+    narrowed = np.flatnonzero((robot.work_min > robot.q_min) | (robot.work_max < robot.q_max))
+    if not problems and len(narrowed):
+        detail += "; working range " + ", ".join(
+            f"{robot.joint_names[j]} [{robot.work_min[j]:.2f}, {robot.work_max[j]:.2f}] rad" for j in narrowed)
     return CheckLine("limits", not problems, detail)
 
 

@@ -27,7 +27,15 @@ class PoseSpec:
 
 @dataclass
 class LimitOverrides:
-    """Optional overrides of the URDF limits (per joint lists, or scales)."""
+    """Optional overrides of the URDF limits (per joint lists, or scales).
+
+    ``working_range`` maps joint names to ``[lower, upper]`` (rad): the range the controller and
+    the IK keep that joint in, inside its position limits. The plant and the safety monitor keep
+    the position limits. It holds an arm on one side of a singularity that lies inside its joint
+    range, e.g. the iiwa's elbow (joint 4) short of its stretched pose at 0 rad, where the arm
+    would otherwise pass through the singularity and fold the other way (the Panda's own joint 4
+    limit does the same).
+    """
 
     position_lower: list[float] | None = None
     position_upper: list[float] | None = None
@@ -36,10 +44,15 @@ class LimitOverrides:
     acceleration: list[float] | None = None
     velocity_scale: float = 1.0
     effort_scale: float = 1.0
+    working_range: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def validate(self, source: str) -> None:
         check_range(source, "limits.velocity_scale", self.velocity_scale, 1e-3, 1.0)
         check_range(source, "limits.effort_scale", self.effort_scale, 1e-3, 1.0)
+        for joint, (lo, hi) in self.working_range.items():
+            if not lo < hi:
+                raise ConfigError(f"{source}: key 'limits.working_range.{joint}': expected [lower, upper] "
+                                  f"(rad) with lower < upper, got [{lo}, {hi}]")
 
 
 @dataclass

@@ -92,7 +92,7 @@ class PoseIK:
         if self.frame not in names:
             raise IKError(f"IK frame '{self.frame}' is not a frame of {robot.urdf_path.name}")
         for j, name in enumerate(robot.joint_names):
-            self._wrapper.set_joint_limits(name, float(robot.q_min[j]), float(robot.q_max[j]))
+            self._wrapper.set_joint_limits(name, float(robot.work_min[j]), float(robot.work_max[j]))
         self._wrapper.set_T_world_fbase(np.asarray(robot.base_pose, float))
         self._solver = placo.KinematicsSolver(self._wrapper)
         self._solver.mask_fbase(True)
@@ -147,7 +147,7 @@ class PoseIK:
         q0 = np.asarray(q0, dtype=float)
         if q0.shape != (robot.n,) or not np.all(np.isfinite(q0)):
             raise IKError(f"IK q0 must be {robot.n} finite joint values, got {q0.tolist()}")
-        q0 = np.clip(q0, robot.q_min, robot.q_max)  # a start outside the limits would make the QP infeasible
+        q0 = np.clip(q0, robot.work_min, robot.work_max)  # a start outside the limits would make the QP infeasible
         frame_target = self._frame_target(target)
         rng = np.random.default_rng(seed)
         self._task.T_world_frame = frame_target
@@ -161,9 +161,9 @@ class PoseIK:
                 best = (q, dp, da)
             if dp <= self.pos_tol and da <= self.ori_tol_deg:
                 break
-            q_start = robot.random_configuration(rng, margin=0.05)
+            q_start = robot.random_configuration(rng, margin=0.05, working=True)
         q, dp, da = best
-        ok = dp <= self.pos_tol and da <= self.ori_tol_deg and robot.within_limits(q, 1e-6)
+        ok = dp <= self.pos_tol and da <= self.ori_tol_deg and robot.within_limits(q, 1e-6, working=True)
         return IKResult(q=q, pos_err=dp, ori_err_deg=da, iterations=total, success=bool(ok))
 
 

@@ -49,6 +49,19 @@ class RobotModel:
     tool_frame: str = "tool"
     tool_offset: np.ndarray = field(default_factory=lambda: np.eye(4))
     tool_mass: float = 0.0
+    working_lower: np.ndarray | None = None  # (n,) rad, the robot file's working range; None: -inf
+    working_upper: np.ndarray | None = None  # (n,) rad; None: +inf
+
+    @property
+    def work_min(self) -> np.ndarray:
+        """(n,) lower end (rad) of the range the controller and the IK keep each joint in: the
+        position limit, raised by the robot file's ``limits.working_range``."""
+        return self.q_min if self.working_lower is None else np.maximum(self.q_min, self.working_lower)
+
+    @property
+    def work_max(self) -> np.ndarray:
+        """(n,) upper end (rad) of that range: the position limit, lowered by the working range."""
+        return self.q_max if self.working_upper is None else np.minimum(self.q_max, self.working_upper)
 
     @property
     def n(self) -> int:
@@ -103,13 +116,35 @@ class RobotModel:
         """Gravity torques (N m) at ``q``."""
         return pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, float)).copy()
 
-    def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:
+    def within_limits(self, q: np.ndarray, tol: float = 0.0, working: bool = False) -> bool:
+        """Whether ``q`` (rad) lies inside the position limits (``working``: the working range) +- ``tol``."""
+        lo, hi = (self.work_min, self.work_max) if working else (self.q_min, self.q_max)
         q = np.asarray(q)
-        return bool(np.all(q >= self.q_min - tol) and np.all(q <= self.q_max + tol))
+        return bool(np.all(q >= lo - tol) and np.all(q <= hi + tol))
 
-    def random_configuration(self, rng: np.random.Generator, margin: float = 0.1) -> np.ndarray:
-        """Uniform configuration inside the joint limits shrunk by ``margin`` rad."""
-        return rng.uniform(self.q_min + margin, self.q_max - margin)
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.1, working: bool = False) -> np.ndarray:
+        """Uniform configuration inside the position limits (``working``: the working range) shrunk
+        by ``margin`` rad (at most to the range's middle)."""
+        lo, hi = (self.work_min, self.work_max) if working else (self.q_min, self.q_max)
+        m = np.minimum(margin, 0.5 * (hi - lo))
+        return rng.uniform(lo + m, hi - m)
+
+
+def _working_range(ranges: dict[str, tuple[float, float]], joints: list[str], q_min: np.ndarray,
+                   q_max: np.ndarray, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint working range (rad; +-inf where ``ranges`` does not name the joint), checked to
+    overlap the position limits."""
+    lo, hi = np.full(len(joints), -np.inf), np.full(len(joints), np.inf)
+    for name, (a, b) in ranges.items():
+        if name not in joints:
+            raise RobotConfigError(f"{source}: key 'limits.working_range.{name}': not an arm joint; "
+                                   f"arm joints are {joints}")
+        j = joints.index(name)
+        lo[j], hi[j] = a, b
+        if max(a, q_min[j]) >= min(b, q_max[j]):
+            raise RobotConfigError(f"{source}: key 'limits.working_range.{name}': [{a}, {b}] does not overlap "
+                                   f"the joint's position limits [{q_min[j]:.4f}, {q_max[j]:.4f}] rad")
+    return lo, hi
 
 
 def _per_joint(value: float | list[float], n: int, key: str, source: str) -> np.ndarray:
@@ -198,17 +233,22 @@ def build_robot(cfg: RobotConfig, source: str, yaml_dir: Path) -> RobotModel:
     model.velocityLimit[:] = v_max
     model.effortLimit[:] = tau_max
     model.armature[:] = _per_joint(cfg.armature, n, "armature", source)
-    q_home = np.asarray(cfg.q_home, float) if cfg.q_home is not None else 0.5 * (q_min + q_max)
+    w_lo, w_hi = _working_range(lim.working_range, joints, q_min, q_max, source)
+    work_min, work_max = np.maximum(q_min, w_lo), np.minimum(q_max, w_hi)
+    q_home = np.asarray(cfg.q_home, float) if cfg.q_home is not None else 0.5 * (work_min + work_max)
     if q_home.shape != (n,):
         raise RobotConfigError(f"{source}: key 'q_home': expected {n} values, got {q_home.size}")
     if np.any(q_home < q_min) or np.any(q_home > q_max):
         raise RobotConfigError(f"{source}: key 'q_home': outside the joint limits")
+    if np.any(q_home < work_min) or np.any(q_home > work_max):
+        raise RobotConfigError(f"{source}: key 'q_home': outside 'limits.working_range'")
     robot = RobotModel(
         name=cfg.name, urdf_path=resolved, model=model, data=model.createData(), joint_names=joints,
         q_min=q_min, q_max=q_max, v_max=v_max, tau_max=tau_max, a_max=a_max,
         damping=_per_joint(cfg.damping, n, "damping", source),
         friction=_per_joint(cfg.friction, n, "friction", source),
         q_home=q_home, base_pose=base, flange_frame=cfg.flange_frame, locked=dict(cfg.locked),
+        working_lower=w_lo if lim.working_range else None, working_upper=w_hi if lim.working_range else None,
     )
     robot.set_tool(np.eye(4))
     return robot

@@ -88,7 +88,7 @@ def test_far_targets_respect_all_limits_in_plant(robot_name):
 @pytest.mark.parametrize("robot_name", ["iiwa14", "panda"])
 def test_posture_beyond_joint_limits_respects_all_limits_in_plant(robot_name):
     """Posture targets beyond every joint limit with a high gain (5 s each way): the joints run
-    into the limits at full speed and stop inside them."""
+    into the limits (or the robot file's working range) at full speed and stop inside them."""
     robot, task, plant = make_plant(robot_name, "whiteboard")
     plant.reset(robot.q_home)
     cfg = ControllerConfig()
@@ -104,8 +104,9 @@ def test_posture_beyond_joint_limits_respects_all_limits_in_plant(robot_name):
             assert not status.fallback
             plant.step(tau)
             _track(robot, plant, worst, tau)
-        gap = robot.q_max - plant.q if sign > 0 else plant.q - robot.q_min
-        assert np.all(gap < 0.1)  # every joint ended at its limit (inside the margin)
+        # every joint ended at its limit, inside the margin (the iiwa's elbow at its working range)
+        gap = robot.work_max - plant.q if sign > 0 else plant.q - robot.work_min
+        assert np.all(gap < 0.1) and np.all(gap > 0.0)
         assert "position" in " ".join(status.active_limits)
     assert worst["q"] <= 0.0 and worst["dq"] <= 1.0 and worst["tau"] <= 1.0, worst
     assert worst["dq"] > 0.9

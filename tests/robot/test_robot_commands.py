@@ -58,6 +58,13 @@ def test_robots_check_panda_passes(capsys):
     for key in ("frames", "limits", "fk", "mass", "gravity"):
         assert f"PASS  {key}:" in out
     assert "FAIL" not in out
+    assert "working range" not in out  # the Panda's file narrows nothing
+
+
+def test_robots_check_iiwa_shows_its_working_range(capsys):
+    rc, out, _ = run(capsys, "robots", "check", "iiwa14", "--samples", "2", "--no-tasks")
+    assert rc == 0, out
+    assert "working range joint_4 [-2.09, -0.25] rad" in out
 
 
 def test_robots_check_bare_urdf(tmp_path, capsys):
