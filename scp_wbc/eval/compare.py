@@ -96,6 +96,28 @@ def _spec(directory: str | Path) -> dict[str, Any]:
         raise CompareError(f"{directory}/spec.json: not valid JSON ({exc})") from None
 
 
+#: Task file sections that do not define the trials: two task files that differ only in these
+#: (e.g. a controller setting) hold the same trials.
+TASK_EXECUTION_SECTIONS = ("controller", "scp", "description")
+
+
+def same_trials_task(task_a: str, task_b: str) -> bool:
+    """Whether two task names or YAML paths (as given to ``eval``, read from the current
+    directory) describe the same trials: equal, or both readable and equal in every section but
+    :data:`TASK_EXECUTION_SECTIONS` (same name, surface, tool, contact, stains, start, episode
+    and cameras)."""
+    if task_a == task_b:
+        return True
+    from scp_wbc.config import ConfigError, to_dict
+    from scp_wbc.sim.task import load_task
+
+    try:
+        da, db = to_dict(load_task(task_a)), to_dict(load_task(task_b))
+    except (ConfigError, OSError):
+        return False
+    return all(da[k] == db[k] for k in da if k not in TASK_EXECUTION_SECTIONS)
+
+
 def _identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
     keys = (set(a) | set(b)) - set(TIMING_FIELDS)
     return all(a.get(k) == b.get(k) for k in keys)
@@ -106,15 +128,17 @@ def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
 
     Raises FileNotFoundError when either has no ``spec.json``, :class:`CompareError` when either
     has no ``trials.jsonl`` or they were made with another task, robot, seed or time budget (then
-    trial K of group G is not the same trial).
+    trial K of group G is not the same trial). Two task files that differ only in how the task is
+    executed (:func:`same_trials_task`) hold the same trials; ``differences`` then lists ``task``.
     """
     spec_a, spec_b = _spec(a), _spec(b)
-    other = [k for k in SAME_TRIALS_KEYS if spec_a.get(k) != spec_b.get(k)]
+    other = [k for k in SAME_TRIALS_KEYS if spec_a.get(k) != spec_b.get(k)
+             and not (k == "task" and same_trials_task(spec_a["task"], spec_b["task"]))]
     if other:
         raise CompareError(f"{a} and {b} do not hold the same trials: they differ in "
                            + ", ".join(f"{k} ({spec_a.get(k)!r} vs {spec_b.get(k)!r})" for k in other))
     differences = {k: (spec_a.get(k), spec_b.get(k)) for k in sorted(set(spec_a) | set(spec_b))
-                   if k not in SAME_TRIALS_KEYS + ("groups", "trials", "workers")
+                   if (k not in SAME_TRIALS_KEYS + ("groups", "trials", "workers") or k == "task")
                    and spec_a.get(k) != spec_b.get(k)}
     ta, tb = load_trials(a), load_trials(b)
     keys = sorted(set(ta) & set(tb))

@@ -73,3 +73,25 @@ def test_cli_json(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["gained"] == [[0, 0]] and out["lost"] == [] and out["p_value"] == 1.0
+
+
+def test_a_task_file_that_differs_only_in_the_controller_holds_the_same_trials(tmp_path):
+    from scp_wbc.paths import resolve_task_file
+
+    text = resolve_task_file("windscreen").read_text()
+    assert "  posture: {weight: 0.001, kp: 25.0}\n" in text
+    variant = tmp_path / "windscreen-ext.yaml"  # the approach limit with the external torque
+    variant.write_text(text.replace("  posture: {weight: 0.001, kp: 25.0}\n",
+                                    "  posture: {weight: 0.001, kp: 25.0}\n  approach_limit: {external_torque: true}\n"))
+    other = tmp_path / "windscreen-stains.yaml"  # other stains: other trials
+    other.write_text(text.replace("count: [1, 3]", "count: [2, 3]"))
+    _write(tmp_path / "a", SPEC, [_rec(0, 0, True), _rec(0, 1, True)])
+    _write(tmp_path / "b", dict(SPEC, task=str(variant)), [_rec(0, 0, True), _rec(0, 1, False, 5)])
+    _write(tmp_path / "c", dict(SPEC, task=str(other)), [_rec(0, 0, True)])
+    _write(tmp_path / "d", dict(SPEC, task=str(tmp_path / "gone.yaml")), [_rec(0, 0, True)])
+    c = compare_evaluations(tmp_path / "a", tmp_path / "b")
+    assert c.common == 2 and c.lost == [(0, 1)]
+    assert c.differences["task"] == ("windscreen", str(variant))
+    for d in ("c", "d"):  # another stain count; a task file that cannot be read
+        with pytest.raises(CompareError, match="task"):
+            compare_evaluations(tmp_path / "a", tmp_path / d)

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -36,3 +38,27 @@ def test_train_tiny_policy(tmp_path):
     out = run_example("train_tiny_policy.py", "--steps", "4", "--out", str(tmp_path / "p.pt"), cwd=tmp_path)
     assert (tmp_path / "p.pt").is_file()
     assert "intents (16 poses" in out
+
+
+def test_joint_extremes_lists_the_trial_whose_elbow_flipped(tmp_path):
+    from scp_wbc.eval.log import RunLog
+
+    T, n = 121, 7
+    t = np.arange(T) / 120
+
+    def log(q4_end: float, ended: str) -> RunLog:
+        q = np.zeros((T, n))
+        q[:, 3] = np.linspace(-1.4, q4_end, T)
+        z = np.zeros(T)
+        return RunLog(time=t, q=q, dq=np.zeros((T, n)), tau=np.zeros((T, n)), tool_pos=np.zeros((T, 3)),
+                      tool_quat=np.tile([1.0, 0, 0, 0], (T, 1)), force_est=z, force_gt=z,
+                      in_contact=z.astype(bool), contact_cmd=z.astype(bool), stroke_id=-np.ones(T, np.int32),
+                      stains_remaining=np.zeros(T, np.int32), surface_distance=z, ori_error=z,
+                      events=[], meta={"ended": ended})
+
+    log(0.6, "budget").save(tmp_path / "ev" / "logs" / "g0_t0.npz")  # passes 0 rad at 0.7 s
+    log(-0.8, "clean").save(tmp_path / "ev" / "logs" / "g0_t1.npz")
+    log(0.2, "clean").save(tmp_path / "ev" / "logs" / "g1_t2.npz")
+    out = run_example("joint_extremes.py", str(tmp_path / "ev"), "--trials", "2", cwd=tmp_path)
+    assert "2 trials, joint 4 largest +0.60 rad; 1 above -0.35 rad" in out  # g1_t2 is trial 2: left out
+    assert "g0_t0: largest +0.60 rad, ended budget, past 0 rad at 0.7 s" in out and "g0_t1" not in out
