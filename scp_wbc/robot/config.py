@@ -30,7 +30,7 @@ class LimitOverrides:
     """Optional overrides of the URDF limits (per joint lists, or scales).
 
     ``working_range`` maps joint names to ``[lower, upper]`` (rad): the range the controller and
-    the IK keep that joint in, inside its position limits. The plant and the safety monitor keep
+    the IK keep that joint in (intersected with its position limits). The plant and the safety monitor keep
     the position limits. It holds an arm on one side of a singularity that lies inside its joint
     range, e.g. the iiwa's elbow (joint 4) short of its stretched pose at 0 rad, where the arm
     would otherwise pass through the singularity and fold the other way (the Panda's own joint 4

@@ -7,9 +7,9 @@ import pytest
 
 from scp_wbc.config import ConfigError
 from scp_wbc.control import ControllerConfig, Reference, WholeBodyController
+from scp_wbc.paths import resolve_robot_file
 from scp_wbc.robot import load_robot
 from scp_wbc.robot.ik import solve_pose_ik
-from scp_wbc.paths import resolve_robot_file
 
 from conftest import _tool_offset
 from control_pin_plant import PinPlant
