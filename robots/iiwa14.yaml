@@ -12,6 +12,6 @@ acceleration: [8.57, 8.57, 8.74, 11.36, 12.23, 15.72, 15.72]
 # reflected rotor inertia per joint (kg m^2), shared by the plant and the controller model
 armature: 0.02
 # the controller and the IK keep the elbow bent (joint 4 at most -0.25 rad, short of the stretched
-# singularity at 0): past it the arm folds the other way, out of every demonstrated configuration
+# singularity at 0): past it the arm folds the other way
 limits:
   working_range: {joint_4: [-2.1, -0.25]}
