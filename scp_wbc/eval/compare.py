@@ -1,6 +1,7 @@
 """Two evaluations of the same trials, trial by trial (``scp-wbc compare A B``).
 
-Two evaluation directories made with the same task, robot, seed and time budget hold the same
+Two evaluation directories made with the same task (or task files that differ only in how the
+task is executed: its controller and SCP settings), robot, seed and time budget hold the same
 trials: trial K of group G has the same stain layout and episode seed in both. What differs is
 what was changed between them (the method, its options, the checkpoint, the controller code).
 At a fixed latency a trial the change did not touch repeats exactly, so the comparison tells the

@@ -129,7 +129,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Compares evaluation directory B against A (same task, robot, seed and time budget, so trial "
                     "K of group G is the same trial in both): how many trials are identical and how many "
                     "changed, the successes B gained and lost (with an exact sign test), cells left and unsafe "
-                    "events, and which spec.json settings differ.")
+                    "events, and which spec.json settings differ. Two task files that differ only in their "
+                    "controller: and scp: sections (read from the current directory) count as the same task.")
     c.add_argument("a", help="evaluation directory A (the reference)")
     c.add_argument("b", help="evaluation directory B")
     c.add_argument("--json", action="store_true", help="print one JSON object instead")
