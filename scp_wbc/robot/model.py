@@ -248,7 +248,7 @@ def build_robot(cfg: RobotConfig, source: str, yaml_dir: Path) -> RobotModel:
         damping=_per_joint(cfg.damping, n, "damping", source),
         friction=_per_joint(cfg.friction, n, "friction", source),
         q_home=q_home, base_pose=base, flange_frame=cfg.flange_frame, locked=dict(cfg.locked),
-        working_lower=w_lo if lim.working_range else None, working_upper=w_hi if lim.working_range else None,
+        working_lower=w_lo, working_upper=w_hi,
     )
     robot.set_tool(np.eye(4))
     return robot
