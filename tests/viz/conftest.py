@@ -7,6 +7,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import shutil  # noqa: E402
+import signal  # noqa: E402
 import subprocess  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -49,17 +50,42 @@ def chromium() -> str:
     return path
 
 
-def screenshot(chromium: str, url: str, tmp_path: Path, name: str, budget_ms: int = 4000) -> np.ndarray:
-    """Load ``url`` in headless Chromium (800x600) and return the screenshot as (H, W, 3) uint8."""
+def _run_chromium(cmd: list[str], timeout_s: float) -> subprocess.CompletedProcess | None:
+    """Run chromium in its own process group; on a timeout kill the whole group (renderer and GPU
+    processes included) and return None."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return None
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+def screenshot(chromium: str, url: str, tmp_path: Path, name: str, budget_ms: int = 4000,
+               attempts: int = 3, timeout_s: float = 60.0) -> np.ndarray:
+    """Load ``url`` in headless Chromium (800x600) and return the screenshot as (H, W, 3) uint8.
+
+    Headless Chromium now and then never ends its virtual-time budget on a page that animates;
+    such a run is killed after ``timeout_s`` and tried again with a fresh profile, up to
+    ``attempts`` times."""
     from PIL import Image
 
     png = tmp_path / f"{name}.png"
-    profile = tmp_path / f"profile-{name}"
-    cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}",
-           f"--window-size={WINDOW[0]},{WINDOW[1]}", f"--virtual-time-budget={budget_ms}", url]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert png.is_file(), f"chromium wrote no screenshot (exit {res.returncode}): {res.stderr[-2000:]}"
-    return np.asarray(Image.open(png).convert("RGB"))
+    tries = []
+    for attempt in range(attempts):
+        profile = tmp_path / f"profile-{name}-{attempt}"
+        cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}",
+               f"--window-size={WINDOW[0]},{WINDOW[1]}", f"--virtual-time-budget={budget_ms}", url]
+        png.unlink(missing_ok=True)
+        res = _run_chromium(cmd, timeout_s)
+        if res is not None and png.is_file():
+            return np.asarray(Image.open(png).convert("RGB"))
+        tries.append(f"timed out after {timeout_s:g} s" if res is None
+                     else f"exit {res.returncode}: {res.stderr[-600:]}")
+    raise AssertionError(f"chromium wrote no screenshot of {url} in {attempts} attempts: " + " | ".join(tries))
 
 
 def project(points: np.ndarray, eye: np.ndarray, target: np.ndarray, fov_deg: float = 75.0,
