@@ -32,14 +32,15 @@ clean-venv:
 
 # ---------------------------------------------------------------------------------------------
 # Committed checkpoints and results (heavy; hours on 2 CPU cores). The defaults are the values the
-# committed files were made with (100 demonstrations and 4000 training steps per task); the
-# paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages ("2000 6000": each
-# later one resumes the previous with its own cosine schedule). The free-form policy sees the
-# front camera beside the wrist one, the other two the side camera (the cpu preset's): the
-# choice that did best in closed loop on each task (results/README.md).
+# committed files were made with: 200 demonstrations and 5000 + 5000 training steps on the
+# whiteboard, 100 demonstrations and 4000 steps on the other two tasks (EPISODES and STEPS, when
+# given, apply to every task); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may
+# list stages ("5000 10000": each later one resumes the previous with its own cosine schedule).
+# The free-form policy sees the front camera beside the wrist one, the other two the side camera
+# (the cpu preset's): the choice that did best in closed loop on each task (results/README.md).
 TASKS    ?= whiteboard freeform windscreen
-EPISODES ?= 100
-STEPS    ?= 4000
+EPISODES ?=
+STEPS    ?=
 GROUPS   ?= 5
 TRIALS   ?= 3
 METHODS  ?= expert scp dp mdp acp
@@ -51,13 +52,13 @@ SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
 .PHONY: demos checkpoints results
 
 demos: $(STAMP)
-	for t in $(TASKS); do \
-	  $(SCP) demos --task $$t --robot iiwa14 --episodes $(EPISODES) \
+	EPISODES='$(EPISODES)'; for t in $(TASKS); do \
+	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-$$(case $$t in whiteboard) echo 200;; *) echo 100;; esac)} \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) --out data/$$t-iiwa14.zarr; done
 
 checkpoints: $(STAMP)
-	for t in $(TASKS); do \
-	  for s in $(STEPS); do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
+	STEPS='$(STEPS)'; for t in $(TASKS); do \
+	  for s in $${STEPS:-$$(case $$t in whiteboard) echo 5000 10000;; *) echo 4000;; esac)}; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
 	    --override train.ckpt_every=250 --override "encoder.cameras=$$(case $$t in freeform) echo '[wrist, front]';; \
 	    *) echo '[wrist, side]';; esac)" --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
