@@ -1,0 +1,82 @@
+"""The committed checkpoints against the task files and the Makefile recipe that makes them.
+
+``make demos checkpoints`` documents how each file in ``checkpoints/`` was made (episodes,
+training stages, cameras). These tests run that recipe with the commands replaced by ``echo`` and
+check that what it would make is what is committed, that each checkpoint is a deployment copy under
+20 MB trained on the views its task file renders, and that SCP's demonstration prior sits beside it.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+
+import numpy as np
+import pytest
+
+from scp_wbc.paths import checkpoints_dir, repo_root
+from scp_wbc.sim.cameras import placement_mismatch
+
+TASKS = ("whiteboard", "freeform", "windscreen")
+
+
+def _recipe(*args: str) -> list[str]:
+    """The commands ``make demos checkpoints`` would run, echoed (no environment is needed)."""
+    out = subprocess.run(["make", "-s", "--no-print-directory", "demos", "checkpoints", "SCP=echo", "PY=echo",
+                          "STAMP=", *args], cwd=repo_root(), capture_output=True, text=True, check=True, timeout=60)
+    return out.stdout.splitlines()
+
+
+def _per_task(lines: list[str]) -> dict[str, dict]:
+    plan: dict[str, dict] = {t: {"episodes": None, "stages": [], "cameras": None} for t in TASKS}
+    for line in lines:
+        if line.startswith("demos "):
+            t = re.search(r"--task (\S+)", line).group(1)
+            plan[t]["episodes"] = int(re.search(r"--episodes (\d+)", line).group(1))
+        elif line.startswith("train "):
+            t = re.search(r"--data data/(\S+)-iiwa14\.zarr", line).group(1)
+            plan[t]["stages"].append(int(re.search(r"--steps (\d+)", line).group(1)))
+            plan[t]["cameras"] = re.search(r"encoder\.cameras=\[([^\]]*)\]", line).group(1).replace(" ", "").split(",")
+    return plan
+
+
+def test_the_make_recipe_overrides_apply_to_every_task():
+    plan = _per_task(_recipe("EPISODES=7", "STEPS=30 60"))
+    for t in TASKS:
+        assert plan[t]["episodes"] == 7 and plan[t]["stages"] == [30, 60]
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_committed_checkpoint_is_what_the_make_recipe_makes(task):
+    from scp_wbc.methods.demo_prior import DemoPrior
+    from scp_wbc.policy.checkpoint import load_checkpoint
+    from scp_wbc.sim.task import load_task
+
+    plan = _per_task(_recipe())[task]
+    path = checkpoints_dir() / f"{task}-iiwa14.pt"
+    assert path.is_file(), f"{path} is not committed"
+    assert path.stat().st_size < 20 * 2**20
+    ck = load_checkpoint(path)
+    # a deployment copy: EMA weights as the model, no optimiser state
+    assert ck.ema_policy is None and ck.optimizer is None
+    assert ck.step == plan["stages"][-1] == ck.extra["exported_from_step"]
+    assert len(ck.extra["train_episodes"]) + len(ck.extra["val_episodes"]) == plan["episodes"]
+    assert not set(ck.extra["train_episodes"]) & set(ck.extra["val_episodes"])
+    assert list(ck.config.encoder.cameras) == plan["cameras"]
+    spec = load_task(task)
+    assert set(ck.config.encoder.cameras) <= set(spec.cameras.names)
+    assert placement_mismatch(ck.extra.get("cameras"), spec) == []
+    # SCP's prior: the force reference inside the task's band, and a surface model that is this
+    # task's surface (at the demonstrated contact points: within the tool's compression of it,
+    # and normals within 10 deg)
+    prior = DemoPrior.load(path.with_suffix(""))
+    lo, hi = spec.contact.force_band
+    assert math.isfinite(prior.force_ref) and lo <= prior.force_ref <= hi
+    uv = prior.surface.demo_chart_points
+    assert len(uv) == prior.n_points > 1000
+    true = spec.make_surface()
+    x, y, dist = true.project(prior.surface.point(uv))
+    assert np.all(np.abs(dist) < 0.012)
+    cos = np.sum(prior.surface.normal(uv) * true.normal(x, y), axis=-1)
+    assert np.all(cos > np.cos(np.radians(10.0)))
