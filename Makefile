@@ -32,7 +32,7 @@ clean-venv:
 
 # ---------------------------------------------------------------------------------------------
 # Committed checkpoints and results (heavy; hours on 2 CPU cores). The defaults are the values the
-# committed files were made with: 200 demonstrations and 5000 + 5000 training steps on the
+# committed files were made with: 200 demonstrations and three 5000-step training stages on the
 # whiteboard, 100 demonstrations and 4000 steps on the other two tasks (EPISODES and STEPS, when
 # given, apply to every task); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may
 # list stages ("5000 10000": each later one resumes the previous with its own cosine schedule).
@@ -58,7 +58,7 @@ demos: $(STAMP)
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \
-	  for s in $${STEPS:-$$(case $$t in whiteboard) echo 5000 10000;; *) echo 4000;; esac)}; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
+	  for s in $${STEPS:-$$(case $$t in whiteboard) echo 5000 10000 15000;; *) echo 4000;; esac)}; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
 	    --override train.ckpt_every=250 --override "encoder.cameras=$$(case $$t in freeform) echo '[wrist, front]';; \
 	    *) echo '[wrist, side]';; esac)" --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
