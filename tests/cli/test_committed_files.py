@@ -21,6 +21,12 @@ from scp_wbc.sim.cameras import placement_mismatch
 TASKS = ("whiteboard", "freeform", "windscreen")
 
 
+@pytest.fixture(scope="module")
+def default_plan() -> dict[str, dict]:
+    """Per task, what ``make demos checkpoints`` makes with its defaults."""
+    return _per_task(_recipe())
+
+
 def _recipe(*args: str) -> list[str]:
     """The commands ``make demos checkpoints`` would run, echoed (no environment is needed)."""
     out = subprocess.run(["make", "-s", "--no-print-directory", "demos", "checkpoints", "SCP=echo", "PY=echo",
@@ -48,12 +54,12 @@ def test_the_make_recipe_overrides_apply_to_every_task():
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_committed_checkpoint_is_what_the_make_recipe_makes(task):
+def test_committed_checkpoint_is_what_the_make_recipe_makes(task, default_plan):
     from scp_wbc.methods.demo_prior import DemoPrior
     from scp_wbc.policy.checkpoint import load_checkpoint
     from scp_wbc.sim.task import load_task
 
-    plan = _per_task(_recipe())[task]
+    plan = default_plan[task]
     path = checkpoints_dir() / f"{task}-iiwa14.pt"
     assert path.is_file(), f"{path} is not committed"
     assert path.stat().st_size < 20 * 2**20
