@@ -15,6 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="checkpoint file to write")
     p.add_argument("--steps", type=int, default=None, help="optimisation steps (default: the preset's)")
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
+    p.add_argument("--init-from", type=Path, default=None, metavar="CKPT",
+                   help="fine-tune: start a new run from CKPT's weights (fresh optimiser and schedule; "
+                        "CKPT may come from other demonstrations of the same task)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. denoiser.type=transformer (repeatable)")
@@ -45,7 +48,7 @@ def _train(args: argparse.Namespace) -> int:
     rank = dist.get_rank() if distributed else 0
     try:
         res = train(args.data, cfg, args.out, seed=args.seed, resume=args.resume, device=args.device,
-                    progress=not args.no_progress)
+                    progress=not args.no_progress, init_from=args.init_from)
     finally:
         if distributed and dist.is_initialized():
             dist.destroy_process_group()

@@ -78,7 +78,7 @@ def _device(rank: int) -> torch.device:
 
 def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0, resume: bool = False,
           device: str | torch.device | None = None, progress: bool = True,
-          stop_at: int | None = None) -> TrainResult:
+          stop_at: int | None = None, init_from: str | Path | None = None) -> TrainResult:
     """Train a diffusion policy on the replay buffer at ``data`` and write the checkpoint ``out``.
 
     Also writes ``out`` + ``.loss.png`` (loss curves) and ``out`` + ``.log.json`` (history, open-loop
@@ -86,8 +86,13 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     ``stop_at`` ends this run after that many total steps (checkpoint saved, resumable); the
     schedule still spans ``cfg.train.steps``.
 
+    ``init_from`` fine-tunes: a new run (step 0, fresh optimiser and schedule) whose weights, normaliser
+    included, and EMA start from that checkpoint's deployed weights; it may have been trained on other
+    demonstrations, but its config (bar ``RESUMABLE_KEYS`` and ``train.lr``) and observation / action shapes
+    must match. Ignored when ``resume`` finds ``out``: that run continues instead.
+
     Raises:
-        ConfigError: bad data / config; CheckpointError: incompatible checkpoint on resume.
+        ConfigError: bad data / config; CheckpointError: incompatible checkpoint on resume or init.
     """
     out = Path(out)
     rank, world = _dist_info()
@@ -117,6 +122,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     ema = EMA(policy, power=tc.ema_power, max_decay=tc.ema_max_decay, update_after_step=tc.ema_update_after_step)
     start = 0
     history: dict = {"loss": [], "val": [], "seed": seed}
+    if init_from is not None and not (resume and out.exists()):
+        history["init_from"] = _init_weights(Path(init_from), cfg, policy, ema, ds.shape_meta, dev)
     if resume and out.exists():
         ck = load_checkpoint(out, map_location=dev)
         diff = [k for k in config_diff(cfg, ck.config) if k not in RESUMABLE_KEYS]
@@ -217,6 +224,23 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     return result
 
 
+def _init_weights(src: Path, cfg: PolicyConfig, policy: DiffusionPolicy, ema: EMA, shape_meta, dev) -> dict:
+    """Load ``src``'s deployed weights into ``policy`` and ``ema``; its provenance for the history."""
+    ck = load_checkpoint(src, map_location=dev)
+    diff = [k for k in config_diff(cfg, ck.config) if k not in RESUMABLE_KEYS + ("train.lr",)]
+    if diff:
+        raise CheckpointError(f"{src}: cannot fine-tune from it: config differs in {diff}")
+    if ck.shape_meta.to_dict() != shape_meta.to_dict():
+        raise CheckpointError(f"{src}: cannot fine-tune from it: observation / action shapes differ from the data's")
+    weights = ck.deployed().state_dict()
+    policy.load_state_dict(weights)
+    ema.model.load_state_dict(weights)
+    # the EMA continues at the decay it had reached, not from the fast-moving start of a fresh average
+    ema.step_count = ck.ema_step_count or ck.step
+    return {"path": str(src), "step": ck.step, "dataset_fingerprint": ck.dataset_fingerprint,
+            "train_episodes": len(ck.extra.get("train_episodes", [])) + len(ck.extra.get("val_episodes", []))}
+
+
 def _eval_indices(n: int, count: int, seed: int) -> torch.Tensor:
     return torch.from_numpy(np.random.default_rng(seed + 7).permutation(n)[:count].astype(np.int64))
 
@@ -283,7 +307,8 @@ def plot_losses(history: dict, path: Path) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("denoising MSE")
-    ax.legend()
+    if ax.lines:
+        ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -54,3 +54,32 @@ def test_cli_train(tiny_data, tiny_overrides, tmp_path, capsys):
     assert load_checkpoint(tmp_path / "cli.pt").step == 2
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x.pt"), "--override", "train.nope=1"]) == 2
     assert "train.nope" in capsys.readouterr().err
+
+
+def test_fine_tune_starts_from_the_deployed_weights_of_another_dataset(tiny_data, tiny_config, tmp_path):
+    from scp_wbc.data.synthetic import write_synthetic_dataset
+    from scp_wbc.policy.export import export_checkpoint
+
+    cfg = tiny_config("train.steps=4", "train.ckpt_every=4", "train.val_every=4")
+    base = train(tiny_data, cfg, tmp_path / "base.pt", seed=1, progress=False)
+    export_checkpoint(base.checkpoint, tmp_path / "deploy.pt")
+    other = write_synthetic_dataset(tmp_path / "other.zarr", 3, seed=9, image_size=(16, 16), duration=2.0)
+    deployed = load_checkpoint(tmp_path / "deploy.pt").deployed().state_dict()
+    # zero steps of fine-tuning: the new checkpoint's weights and EMA are the deployed ones exactly
+    ft = train(other.path, apply_overrides(cfg, ["train.lr=0.0005"]), tmp_path / "ft0.pt", seed=1, progress=False,
+               init_from=tmp_path / "deploy.pt", stop_at=0)
+    ck = load_checkpoint(ft.checkpoint)
+    for k, v in deployed.items():
+        torch.testing.assert_close(ck.policy.state_dict()[k], v)
+        torch.testing.assert_close(ck.ema_policy.state_dict()[k], v)
+    init = ck.extra["history"]["init_from"]
+    assert init["step"] == 4 and init["dataset_fingerprint"] == load_checkpoint(tmp_path / "deploy.pt").dataset_fingerprint
+    assert ck.dataset_fingerprint == other.fingerprint() != init["dataset_fingerprint"]
+    # a run from scratch on the same data and seed differs from the fine-tuned one
+    ft2 = train(other.path, cfg, tmp_path / "ft.pt", seed=1, progress=False, init_from=tmp_path / "deploy.pt")
+    scratch = train(other.path, cfg, tmp_path / "scratch.pt", seed=1, progress=False)
+    assert len(ft2.losses) == 4 and ft2.losses != pytest.approx(scratch.losses, rel=1e-3)
+    # an incompatible source is refused
+    with pytest.raises(CheckpointError, match="denoiser.type"):
+        train(other.path, apply_overrides(cfg, ["denoiser.type=transformer"]), tmp_path / "bad.pt", seed=1,
+              progress=False, init_from=tmp_path / "deploy.pt")
