@@ -30,7 +30,7 @@ from scp_wbc.config import ConfigError
 from scp_wbc.data.replay_buffer import ReplayBuffer
 from scp_wbc.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from scp_wbc.policy.config import PolicyConfig, config_diff
-from scp_wbc.policy.dataset import SequenceDataset, split_episodes
+from scp_wbc.policy.dataset import SequenceDataset, ShapeMeta, split_episodes
 from scp_wbc.policy.diffusion import DiffusionPolicy
 from scp_wbc.policy.ema import EMA
 
@@ -224,7 +224,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     return result
 
 
-def _init_weights(src: Path, cfg: PolicyConfig, policy: DiffusionPolicy, ema: EMA, shape_meta, dev) -> dict:
+def _init_weights(src: Path, cfg: PolicyConfig, policy: DiffusionPolicy, ema: EMA, shape_meta: ShapeMeta,
+                  dev: torch.device) -> dict:
     """Load ``src``'s deployed weights into ``policy`` and ``ema``; its provenance for the history."""
     ck = load_checkpoint(src, map_location=dev)
     diff = [k for k in config_diff(cfg, ck.config) if k not in RESUMABLE_KEYS + ("train.lr",)]
