@@ -122,13 +122,9 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     ema = EMA(policy, power=tc.ema_power, max_decay=tc.ema_max_decay, update_after_step=tc.ema_update_after_step)
     start = 0
     history: dict = {"loss": [], "val": [], "seed": seed}
-    if init_from is not None and not (resume and out.exists()):
-        history["init_from"] = _init_weights(Path(init_from), cfg, policy, ema, ds.shape_meta, dev)
     if resume and out.exists():
         ck = load_checkpoint(out, map_location=dev)
-        diff = [k for k in config_diff(cfg, ck.config) if k not in RESUMABLE_KEYS]
-        if diff:
-            raise CheckpointError(f"{out}: cannot resume: config differs in {diff}")
+        _check_config(out, cfg, ck.config, RESUMABLE_KEYS, "resume")
         if ck.dataset_fingerprint != fingerprint:
             raise CheckpointError(f"{out}: cannot resume: checkpoint was trained on another dataset "
                                   f"(fingerprint {ck.dataset_fingerprint[:12]} != {fingerprint[:12]})")
@@ -148,6 +144,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
                 g["lr"] = base * lam(sched.last_epoch)
         start = ck.step
         history = ck.extra.get("history", history)
+    elif init_from is not None:
+        history["init_from"] = _init_weights(Path(init_from), cfg, policy, ema, ds.shape_meta, dev)
     ema.model.to(dev)
     if world > 1:
         model = DistributedDataParallel(policy, device_ids=[dev.index] if dev.type == "cuda" else None)
@@ -224,13 +222,18 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     return result
 
 
+def _check_config(path: Path, cfg: PolicyConfig, other: PolicyConfig, allowed: tuple[str, ...], action: str) -> None:
+    """Raise CheckpointError when ``other`` (``path``'s config) differs from ``cfg`` outside ``allowed``."""
+    diff = [k for k in config_diff(cfg, other) if k not in allowed]
+    if diff:
+        raise CheckpointError(f"{path}: cannot {action}: config differs in {diff}")
+
+
 def _init_weights(src: Path, cfg: PolicyConfig, policy: DiffusionPolicy, ema: EMA, shape_meta: ShapeMeta,
                   dev: torch.device) -> dict:
     """Load ``src``'s deployed weights into ``policy`` and ``ema``; its provenance for the history."""
     ck = load_checkpoint(src, map_location=dev)
-    diff = [k for k in config_diff(cfg, ck.config) if k not in RESUMABLE_KEYS + ("train.lr",)]
-    if diff:
-        raise CheckpointError(f"{src}: cannot fine-tune from it: config differs in {diff}")
+    _check_config(src, cfg, ck.config, RESUMABLE_KEYS + ("train.lr",), "fine-tune from it")
     if ck.shape_meta.to_dict() != shape_meta.to_dict():
         raise CheckpointError(f"{src}: cannot fine-tune from it: observation / action shapes differ from the data's")
     weights = ck.deployed().state_dict()
