@@ -192,7 +192,11 @@ class ApproachLimitConfig:
     does not see: the force task's push and the estimated normal contact force, or with
     ``external_torque`` the momentum observer's whole external joint torque (friction and moments
     of the contact too). The QP is solved with the row only when its
-    solution without it breaks the bound, so while the bound holds nothing changes.
+    solution without it breaks the bound, so while the bound holds nothing changes. The force
+    command's excess over the measured force fades out of that prediction as the tool presses,
+    reaching zero at ``contact_force`` N (``None``: never): in contact the surface takes it up,
+    and counting it there would cancel the force task's integral and hold the pressed force
+    below its reference.
     """
 
     active: bool = True
@@ -201,12 +205,15 @@ class ApproachLimitConfig:
     force_limit: float = 30.0
     brake_time: float = 0.05
     external_torque: bool = False
+    contact_force: float | None = 3.0
 
     def validate(self, source: str) -> None:
         check_range(source, "controller.approach_limit.touch_speed", self.touch_speed, 1e-4, 10.0)
         check_range(source, "controller.approach_limit.approach_decel", self.approach_decel, 1e-3, 100.0)
         check_range(source, "controller.approach_limit.force_limit", self.force_limit, 1e-3)
         check_range(source, "controller.approach_limit.brake_time", self.brake_time, 1e-3, 10.0)
+        if self.contact_force is not None:
+            check_range(source, "controller.approach_limit.contact_force", self.contact_force, 1e-3)
 
 
 @dataclass

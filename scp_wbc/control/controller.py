@@ -113,7 +113,8 @@ class WholeBodyController:
         self.velocity_limit = JointVelocityLimit(r.v_max, lim.velocity_margin)
         self.torque_limit = JointTorqueLimit(r.tau_max, lim.torque_margin)
         al = c.approach_limit
-        self.approach_limit = SurfaceApproachLimit(al.touch_speed, al.approach_decel, al.force_limit, al.brake_time)
+        self.approach_limit = SurfaceApproachLimit(al.touch_speed, al.approach_decel, al.force_limit, al.brake_time,
+                                                   al.contact_force)
         self.estimator = MomentumObserver(r, c.estimator.gain, c.estimator.pinv_damping, c.estimator.force_only,
                                           c.estimator.model_joint_damping)
         ic = c.impedance

@@ -1,5 +1,6 @@
 """SurfaceApproachLimit: the tool comes down fast far from the surface, touches at ``touch_speed``,
-stops pressing at ``force_limit``, and nothing changes while the bound holds."""
+stops pressing at ``force_limit``, does not hold a pressing tool below its force reference, and
+nothing changes while the bound holds."""
 
 import numpy as np
 import pinocchio as pin
@@ -36,7 +37,7 @@ def test_row_is_the_normal_acceleration_plus_the_unseen_forces(robot):
     state.update(q, dq)
     n = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
     f, f_cmd = 7.0, 12.0
-    lim = SurfaceApproachLimit()
+    lim = SurfaceApproachLimit(contact_force=None)  # the whole prediction, however hard it presses
     lim.set_contact(state.p - 0.01 * n, n, f, f_cmd)
     b = lim.compute_bounds(state, 1e-3)
     qdd = np.linspace(-1.0, 2.0, robot.n)
@@ -64,6 +65,18 @@ def test_row_is_the_normal_acceleration_plus_the_unseen_forces(robot):
     shift = -(s + v_n) / lim.brake_time - ds - b2.lower[0]
     assert float(b2.C[0] @ qdd) + shift == pytest.approx(a_n_real, rel=1e-6, abs=1e-6)
     assert abs(b2.lower[0] - b.lower[0]) > 0.01  # the friction and moment matter here
+    # pressing (f >= contact_force), the command's excess over the force is no longer counted:
+    # only the damper is left; a surface pushing back harder than commanded still counts
+    pressing = SurfaceApproachLimit(contact_force=3.0)
+    pressing.set_contact(state.p - 0.01 * n, n, f, f_cmd)
+    damper = -(s + v_n) / lim.brake_time - ds - float(n @ state.dJdq[:3])
+    assert pressing.compute_bounds(state, 1e-3).lower[0] == pytest.approx(damper)
+    pressing.set_contact(state.p - 0.01 * n, n, f_cmd, f)  # 12 N measured, 7 N commanded
+    lim.set_contact(state.p - 0.01 * n, n, f_cmd, f)
+    assert pressing.compute_bounds(state, 1e-3).lower[0] == pytest.approx(lim.compute_bounds(state, 1e-3).lower[0])
+    assert pressing.compute_bounds(state, 1e-3).lower[0] < damper - 0.1
+    assert pressing.unseen_weight(0.0) == 1.0 and pressing.unseen_weight(1.5) == pytest.approx(0.5)
+    assert pressing.unseen_weight(f) == 0.0 and lim.unseen_weight(f) == 1.0
 
 
 def _dive(robot, limit_on: bool, force_on: bool = False, height: float = 0.06, depth: float = 0.04,
@@ -139,6 +152,51 @@ def test_pressing_stops_at_the_force_limit():
     assert f_on[-300:].mean() > 0.8 * ctrl.approach_limit.force_limit  # it presses, up to the limit
 
 
+def _press_with_unseen_moment(robot, contact_force, ticks=3000):
+    """Force control at 12 N on a 3 N/mm surface 3 mm below the tool, whose contact also exerts a
+    moment (0.3 m x the normal force, about n x the tool's x axis) that the normal force does not
+    describe, as a tilted blade's edge does. Returns the surface force (N) and whether the row
+    bound, per tick of the last second, and the last force command (N)."""
+    cfg = ControllerConfig()
+    cfg.approach_limit.contact_force = contact_force
+    ctrl = WholeBodyController(robot, cfg)
+    plant = PinPlant(robot)
+    q0 = robot.q_home.copy()
+    plant.reset(q0)
+    ctrl.reset(q0)
+    T0 = robot.frame_pose(q0)
+    n = -T0[:3, 2]
+    axis = np.cross(n, T0[:3, 0])
+    p_c = T0[:3, 3] - 0.003 * n
+    target = T0.copy()
+    target[:3, 3] = p_c
+    contact = ContactFrame(point=p_c, normal=n, active=True)
+    force, bound, tau_meas = [], [], None
+    for _ in range(ticks):
+        tau, st = ctrl.update(plant.q, plant.dq, tau_meas, Reference(pose=target, force_normal=12.0), contact)
+        bound.append("approach" in st.active_limits)
+        f = 3000.0 * max(0.0, -float(n @ (ctrl.state.p - p_c)))
+        force.append(f)
+        plant.step(tau, external=ctrl.state.J.T @ np.concatenate([n * f, 0.3 * f * axis]))
+        tau_meas = plant.applied_torque
+    return np.array(force[-1000:]), np.array(bound[-1000:]), st.force_command
+
+
+def test_pressing_is_not_held_below_the_force_reference():
+    """A contact wrench the row does not count leaves the force task pushing harder than the
+    force it measures. Counting that push as an acceleration into the surface, the row binds for
+    good, cancels the force task's integral and the force settles well below 12 N; with the push
+    faded out in contact the row lets go and the force comes to the reference."""
+    from scp_wbc.robot import load_robot
+
+    robot = load_robot("iiwa14")
+    f_old, bound_old, cmd_old = _press_with_unseen_moment(robot, contact_force=None)
+    f_new, bound_new, _ = _press_with_unseen_moment(robot, contact_force=3.0)
+    assert bound_old.mean() > 0.9 and f_old.mean() < 11.0 and cmd_old > 18.0
+    assert bound_new.mean() < 0.1 and abs(f_new.mean() - 12.0) < 0.5
+    assert f_new.max() < 13.0  # and it does not overshoot to get there
+
+
 def test_nothing_changes_while_the_bound_holds(robot):
     """A slow move with the surface 0.5 m away: the torque is bit for bit the one without the limit."""
     q = robot.q_home
@@ -198,6 +256,10 @@ def test_approach_limit_block_is_read_strictly():
     assert (ctrl.approach_limit.touch_speed, ctrl.approach_limit.force_limit) == (0.02, 25.0)
     with pytest.raises(ConfigError, match="approach_limit"):
         from_dict(ControllerConfig, {"approach_limit": {"touch_sped": 0.02}}, "task.yaml")
-    assert not cfg.approach_limit.external_torque
+    assert not cfg.approach_limit.external_torque and cfg.approach_limit.contact_force == 3.0
+    off = from_dict(ControllerConfig, {"approach_limit": {"contact_force": None}}, "task.yaml")
+    assert WholeBodyController(load_robot("iiwa14"), off).approach_limit.contact_force is None
+    with pytest.raises(ConfigError, match="approach_limit.contact_force"):
+        from_dict(ControllerConfig, {"approach_limit": {"contact_force": 0.0}}, "task.yaml")
     with pytest.raises(ConfigError, match="approach_limit.brake_time"):
         from_dict(ControllerConfig, {"approach_limit": {"brake_time": 0.0}}, "task.yaml")

@@ -43,15 +43,27 @@ class SurfaceApproachLimit(Limit):
     J_v^T n`` 1/kg). The height is measured from the tangent plane at
     ``p_c``: on a curved surface it is approximate when the tool is far from ``p_c``.
 
+    Once the tool presses on the surface, a net inward push of the unseen term (the force command
+    above the measured force) fades out: it is weighted by ``w = max(0, 1 - f / contact_force)``
+    (1 in free space, 0 from ``contact_force`` N on); a net outward one (the surface pushing back
+    harder than commanded) is always counted. In contact the command's excess is taken up by the
+    surface, not turned into an acceleration into it: it is how the force task's integral
+    overcomes what the normal force does not describe (the friction and moments of a tilted
+    blade). Counted there, the row binds for good, cancels that integral, and the pressed force
+    settles below the force reference. The velocity damper and the force limit hold in contact
+    as elsewhere: a tool that moves in faster than ``s`` is still braked, and above
+    ``force_limit`` it is still pushed back.
+
     Call :meth:`set_contact` each tick before :meth:`compute_bounds`.
     """
 
     name = "approach"
 
     def __init__(self, touch_speed: float = 0.05, approach_decel: float = 1.5, force_limit: float = 30.0,
-                 brake_time: float = 0.05) -> None:
+                 brake_time: float = 0.05, contact_force: float | None = 3.0) -> None:
         self.touch_speed, self.approach_decel = touch_speed, approach_decel
         self.force_limit, self.brake_time = force_limit, brake_time
+        self.contact_force = contact_force
         self.point = np.zeros(3)
         self.normal = np.array([0.0, 0.0, 1.0])
         self.force = 0.0
@@ -72,6 +84,13 @@ class SurfaceApproachLimit(Limit):
         v = self.touch_speed
         return math.sqrt(v * v + 2.0 * self.approach_decel * max(height, 0.0)) - v * max(force, 0.0) / self.force_limit
 
+    def unseen_weight(self, force: float) -> float:
+        """Share (0..1) of a net inward unseen push counted at an estimated normal force (N): 1 in
+        free space, falling linearly to 0 at ``contact_force``; always 1 when ``contact_force`` is None."""
+        if self.contact_force is None:
+            return 1.0
+        return max(0.0, 1.0 - max(float(force), 0.0) / self.contact_force)
+
     def height(self, state: RobotState) -> float:
         """Tool height ``d`` (m) above the surface's tangent plane at the contact point."""
         return float(self.normal @ (state.p - self.point))
@@ -87,6 +106,8 @@ class SurfaceApproachLimit(Limit):
             unseen = lam * (self.force - self.force_command)
         else:
             unseen = float(x @ self.external_torque) - lam * self.force_command
+        if unseen < 0.0:  # pushing in: taken up by the surface once the tool presses on it
+            unseen *= self.unseen_weight(self.force)
         d = self.height(state)
         s = self.allowed_speed(d, self.force)
         v = self.touch_speed
