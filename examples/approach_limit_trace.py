@@ -1,0 +1,84 @@
+"""Replay one trial of an evaluation and show how often the surface approach limit bound while
+the tool pressed, and at what force.
+
+    python examples/approach_limit_trace.py runs/eval15/windscreen/expert 0 0 [--contact-force N|none]
+
+Plays trial K of group G again (its layout and seed; the evaluation's fixed latency) with the
+controller instrumented: at every tick with a contact frame it records the estimated normal
+force, the force task's command and whether the approach row bound the QP's solution.
+``--contact-force`` sets ``controller.approach_limit.contact_force`` for the replay (``none``:
+the command's excess over the measured force is counted however hard the tool presses).
+Prints, over the ticks where the tool pressed (estimated force above 3 N): the share where the
+row bound, and the median force and command (N); with ``--window T0 T1`` (s) also that window.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from scp_wbc.control.controller import WholeBodyController
+from scp_wbc.eval.episode import load_setup, run_trial
+from scp_wbc.eval.loop_eval import trial_replay
+from scp_wbc.eval.runner import Disturbances, LoopConfig
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("eval_dir", help="evaluation directory (spec.json)")
+    ap.add_argument("group", type=int)
+    ap.add_argument("trial", type=int)
+    ap.add_argument("--contact-force", default=None, help="N, or 'none'; default: the task file's")
+    ap.add_argument("--window", type=float, nargs=2, default=None, metavar=("T0", "T1"))
+    args = ap.parse_args()
+    rp = trial_replay(args.eval_dir, args.group, args.trial)
+    spec = rp.spec
+    setup = load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
+                       ee_frame=spec.ee_frame, method_options=list(spec.method_options))
+    al = setup.task.controller.approach_limit
+    if args.contact_force is not None:
+        al.contact_force = None if args.contact_force.lower() == "none" else float(args.contact_force)
+
+    ticks: list[tuple[int, float, float, bool]] = []  # (tick, force N, command N, row bound)
+    count = [0]
+    solve, update = WholeBodyController._approach_solve, WholeBodyController.update
+
+    def recording_solve(self, res, state, contact, normal, f_cmd, problem):
+        out = solve(self, res, state, contact, normal, f_cmd, problem)
+        ticks.append((count[0], self.approach_limit.force, float(f_cmd), out[1] == "approach"))
+        return out
+
+    def counting_update(self, *a, **k):
+        count[0] += 1
+        return update(self, *a, **k)
+
+    WholeBodyController._approach_solve, WholeBodyController.update = recording_solve, counting_update
+    try:
+        loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
+        log, _ = run_trial(setup, seed=rp.seed, layout=rp.layout, loop=loop,
+                           disturbances=Disturbances(**dict(spec.disturbances)))
+    finally:
+        WholeBodyController._approach_solve, WholeBodyController.update = solve, update
+    if not ticks:
+        print("no tick with a contact frame and the approach limit on")
+        return
+    k, f, cmd, bound = (np.array(c) for c in zip(*ticks))
+    t = (k - 1) * loop.dt  # s of simulated time (one controller tick per plant step)
+    print(f"{spec.method} on {setup.task.name}, group {args.group} trial {args.trial}, contact_force "
+          f"{al.contact_force}: ended {log.meta['ended']} after {log.meta['sim_time']:.1f} s, "
+          f"{len(log.meta.get('cells_left_xy') or [])} cells left")
+    windows = [("pressing", f > 3.0)]
+    if args.window is not None:
+        windows.append((f"pressing in {args.window[0]:g}-{args.window[1]:g} s",
+                        (f > 3.0) & (t >= args.window[0]) & (t < args.window[1])))
+    for name, m in windows:
+        if not m.any():
+            print(f"{name}: no tick")
+            continue
+        print(f"{name}: {int(m.sum())} ticks, row bound {100 * bound[m].mean():.1f} %, force median "
+              f"{np.median(f[m]):.2f} N, command median {np.median(cmd[m]):.2f} N")
+
+
+if __name__ == "__main__":
+    main()
