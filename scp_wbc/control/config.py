@@ -193,10 +193,11 @@ class ApproachLimitConfig:
     ``external_torque`` the momentum observer's whole external joint torque (friction and moments
     of the contact too). The QP is solved with the row only when its
     solution without it breaks the bound, so while the bound holds nothing changes. The force
-    command's excess over the measured force fades out of that prediction as the tool presses,
-    reaching zero at ``contact_force`` N (``None``: never): in contact the surface takes it up,
-    and counting it there would cancel the force task's integral and hold the pressed force
-    below its reference.
+    command's excess over the measured force can be made to fade out of that prediction as the
+    tool presses, reaching zero at ``contact_force`` N (``None``, the default: never): in contact
+    the surface takes it up, and counting it there cancels the force task's integral and holds
+    the pressed force below its reference (about 2 N on the windscreen). The default keeps the
+    controller the committed demonstrations, checkpoints and results were made with.
     """
 
     active: bool = True
@@ -205,7 +206,7 @@ class ApproachLimitConfig:
     force_limit: float = 30.0
     brake_time: float = 0.05
     external_torque: bool = False
-    contact_force: float | None = 3.0
+    contact_force: float | None = None
 
     def validate(self, source: str) -> None:
         check_range(source, "controller.approach_limit.touch_speed", self.touch_speed, 1e-4, 10.0)

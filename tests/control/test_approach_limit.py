@@ -256,9 +256,10 @@ def test_approach_limit_block_is_read_strictly():
     assert (ctrl.approach_limit.touch_speed, ctrl.approach_limit.force_limit) == (0.02, 25.0)
     with pytest.raises(ConfigError, match="approach_limit"):
         from_dict(ControllerConfig, {"approach_limit": {"touch_sped": 0.02}}, "task.yaml")
-    assert not cfg.approach_limit.external_torque and cfg.approach_limit.contact_force == 3.0
-    off = from_dict(ControllerConfig, {"approach_limit": {"contact_force": None}}, "task.yaml")
-    assert WholeBodyController(load_robot("iiwa14"), off).approach_limit.contact_force is None
+    assert not cfg.approach_limit.external_torque and cfg.approach_limit.contact_force is None
+    assert WholeBodyController(load_robot("iiwa14"), cfg).approach_limit.contact_force is None
+    on = from_dict(ControllerConfig, {"approach_limit": {"contact_force": 3.0}}, "task.yaml")
+    assert WholeBodyController(load_robot("iiwa14"), on).approach_limit.contact_force == 3.0
     with pytest.raises(ConfigError, match="approach_limit.contact_force"):
         from_dict(ControllerConfig, {"approach_limit": {"contact_force": 0.0}}, "task.yaml")
     with pytest.raises(ConfigError, match="approach_limit.brake_time"):

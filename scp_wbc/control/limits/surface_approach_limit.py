@@ -43,8 +43,8 @@ class SurfaceApproachLimit(Limit):
     J_v^T n`` 1/kg). The height is measured from the tangent plane at
     ``p_c``: on a curved surface it is approximate when the tool is far from ``p_c``.
 
-    Once the tool presses on the surface, a net inward push of the unseen term (the force command
-    above the measured force) fades out: it is weighted by ``w = max(0, 1 - f / contact_force)``
+    With ``contact_force`` set, once the tool presses on the surface, a net inward push of the
+    unseen term (the force command above the measured force) fades out: it is weighted by ``w = max(0, 1 - f / contact_force)``
     (1 in free space, 0 from ``contact_force`` N on); a net outward one (the surface pushing back
     harder than commanded) is always counted. In contact the command's excess is taken up by the
     surface, not turned into an acceleration into it: it is how the force task's integral
@@ -60,7 +60,7 @@ class SurfaceApproachLimit(Limit):
     name = "approach"
 
     def __init__(self, touch_speed: float = 0.05, approach_decel: float = 1.5, force_limit: float = 30.0,
-                 brake_time: float = 0.05, contact_force: float | None = 3.0) -> None:
+                 brake_time: float = 0.05, contact_force: float | None = None) -> None:
         self.touch_speed, self.approach_decel = touch_speed, approach_decel
         self.force_limit, self.brake_time = force_limit, brake_time
         self.contact_force = contact_force
