@@ -55,10 +55,15 @@ def _setup(spec: EvalSpec) -> Any:
                       ee_frame=spec.ee_frame, method_options=spec.method_options)
 
 
-def _init_worker(spec_dict: dict[str, Any]) -> None:
+def _init_worker(spec_dict: dict[str, Any], parent_pid: int | None = None) -> None:
     """Load what the trials of one evaluation share into this process's ``_WORKER`` (a pool
     worker's, or the main process's for ``workers`` = 1: whatever an earlier evaluation in the
-    same process left there, its layouts included, is dropped)."""
+    same process left there, its layouts included, is dropped). A pool worker is given its
+    parent's pid and ends when the parent does (:func:`~scp_wbc.eval.parent_watch.exit_with_parent`)."""
+    if parent_pid is not None:
+        from scp_wbc.eval.parent_watch import exit_with_parent
+
+        exit_with_parent(parent_pid)
     os.environ.setdefault("MUJOCO_GL", "egl")
     _WORKER.clear()
     spec = EvalSpec(**spec_dict)
@@ -218,7 +223,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
 
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(spec.workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(spec_json,)) as pool:
+                                     initargs=(spec_json, os.getpid())) as pool:
                 futs = [pool.submit(_run_one, a) for a in todo]
                 for f in as_completed(futs):
                     record(f.result())
