@@ -44,15 +44,15 @@ class SurfaceApproachLimit(Limit):
     ``p_c``: on a curved surface it is approximate when the tool is far from ``p_c``.
 
     With ``contact_force`` set, once the tool presses on the surface, a net inward push of the
-    unseen term (the force command above the measured force) fades out: it is weighted by
-    ``w = max(0, 1 - f / contact_force)`` (1 in free space, 0 from ``contact_force`` N on); a net
-    outward one (the surface pushing back harder than commanded) is always counted. In contact
-    the command's excess is taken up by the surface, not turned into an acceleration into it:
-    it is how the force task's integral overcomes what the normal force does not describe (the
-    friction and moments of a tilted blade). Counted there, the row binds for good, cancels that integral, and the pressed force
-    settles below the force reference. The velocity damper and the force limit hold in contact
-    as elsewhere: a tool that moves in faster than ``s`` is still braked, and above
-    ``force_limit`` it is still pushed back.
+    unseen term (the force command above the measured force) fades out: it is weighted by ``w =
+    max(0, 1 - f / contact_force)`` (1 in free space, 0 from ``contact_force`` N on); a net outward
+    one (the surface pushing back harder than commanded) is always counted. In contact the command's
+    excess is taken up by the surface, not turned into an acceleration into it: it is how the force
+    task's integral overcomes what the normal force does not describe (the friction and moments of a
+    tilted blade). Counted there, the row binds for good, cancels that integral, and the pressed
+    force settles below the force reference. The velocity damper and the force limit hold in contact
+    as elsewhere: a tool that moves in faster than ``s`` is still braked, and above ``force_limit``
+    it is still pushed back.
 
     Call :meth:`set_contact` each tick before :meth:`compute_bounds`.
     """
