@@ -160,10 +160,15 @@ class LimitsConfig:
 
     ``position_margin`` rad is kept from each position limit; the braking distance uses the
     deceleration ``brake_fraction * a_max``. ``velocity_margin`` / ``torque_margin`` are fractions
-    of ``v_max`` / ``tau_max`` kept in reserve.
+    of ``v_max`` / ``tau_max`` kept in reserve. With ``external_torque`` the position limit also
+    brakes against the joint acceleration the QP does not command: the momentum observer's
+    external joint torque plus the force task's feed-forward, through ``M^-1``
+    (:meth:`~scp_wbc.control.limits.JointPositionLimit.set_disturbance`); an impact or a push
+    towards a limit then cannot carry a joint past it.
     """
 
     position: bool = True
+    external_torque: bool = True
     velocity: bool = True
     torque: bool = True
     position_margin: float = 0.05

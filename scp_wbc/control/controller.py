@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from scp_wbc.control.config import ControllerConfig
 from scp_wbc.control.estimation import MomentumObserver
@@ -54,10 +55,11 @@ class WholeBodyController:
 
     Each :meth:`update` runs pinocchio once (:class:`RobotState`), advances the momentum observer,
     stacks the active tasks (frame, normal alignment, posture, damping, singularity damping) into a
-    least-squares cost over ``qdd`` and the limits (position viability, velocity, torque) into
-    bounds, solves one dense QP (again with the surface approach limit's row when the first solution
-    breaks it) and returns ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task)
-    ``+ D dq`` (damping compensation). If the QP fails or anything is non-finite it returns the
+    least-squares cost over ``qdd`` and the limits (position viability, braking also against the
+    observer's external torque; velocity; torque) into bounds, solves one dense QP (again with
+    the surface approach limit's row when the first solution breaks it) and returns
+    ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task) ``+ D dq`` (damping
+    compensation). If the QP fails or anything is non-finite it returns the
     safe torque ``g + D dq - k_fb dq`` and flags ``fallback``. The torque is always clipped to
     ``tau_max``.
     """
@@ -228,6 +230,7 @@ class WholeBodyController:
                 self._tared = True
         self._was_active = in_contact
         bias = self._damp_comp * dq
+        feed_forward = None
         rows_A, rows_b = [], []
         R_s = None
         if contact is not None:
@@ -242,7 +245,8 @@ class WholeBodyController:
             f_est = self.estimator.normal_force(R_s[:, 2])
             f_ref = reference.force_normal if reference.force_normal is not None else c.force.force_ref
             f_cmd = ftask.update(f_est, self.dt, f_ref)
-            bias = bias + ftask.joint_torque(state)
+            feed_forward = ftask.joint_torque(state)
+            bias = bias + feed_forward
             status.force_command, status.force_estimate = f_cmd, f_est
             status.task_errors["force"] = ftask.force_error()
         else:
@@ -286,7 +290,7 @@ class WholeBodyController:
                 g -= damped[1]
         t3 = perf()
         times["tasks"] = t3 - t2
-        lb, ub, C, l, u, pb = self._limit_bounds(state, bias)
+        lb, ub, C, l, u, pb = self._limit_bounds(state, bias, feed_forward)
         t4 = perf()
         times["limits"] = t4 - t3
         if self.fail_next_solve:
@@ -333,13 +337,16 @@ class WholeBodyController:
         res2.iterations += res.iterations
         return res2, "approach"
 
-    def _limit_bounds(self, state: RobotState, bias: np.ndarray):
-        """Box bounds (position viability and velocity) and torque rows for this tick."""
+    def _limit_bounds(self, state: RobotState, bias: np.ndarray, feed_forward: np.ndarray | None = None):
+        """Box bounds (position viability and velocity) and torque rows for this tick.
+        ``feed_forward`` (n,) N m: the force task's joint torque, part of ``bias``."""
         c = self.config
         dt = self.dt
         lb, ub = -self._big, self._big
         pb = None
         if c.limits.position:
+            self.position_limit.set_disturbance(self.disturbance_accel(state, feed_forward)
+                                                if c.limits.external_torque else None)
             pb = self.position_limit.compute_bounds(state, dt)
             lb, ub = pb.lower, pb.upper
         if c.limits.velocity:
@@ -355,6 +362,16 @@ class WholeBodyController:
         else:
             C, l, u = state.M, -self._big, self._big
         return lb, ub, C, l, u, pb
+
+    def disturbance_accel(self, state: RobotState, feed_forward: np.ndarray | None = None) -> np.ndarray:
+        """The joint acceleration (n,) rad/s^2 that the torque adds beyond the QP's ``qdd``: ``M^-1``
+        (the observer's external joint torque + the force task's ``feed_forward``, N m), each joint's
+        clipped to what half its torque limit gives (``tau_lim / (2 M_jj)``), so that braking
+        against it stays within the torque limit."""
+        tau = self.estimator.external_torque if feed_forward is None else self.estimator.external_torque + feed_forward
+        a = dposv(state.M, tau)[1]
+        cap = 0.5 * self.torque_limit.tau_lim / state.M.diagonal()
+        return np.minimum(np.maximum(a, -cap), cap)
 
     def _record_active(self, status: ControlStatus, qdd: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                        tau: np.ndarray, pb) -> None:

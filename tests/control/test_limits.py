@@ -110,3 +110,94 @@ def test_posture_beyond_joint_limits_respects_all_limits_in_plant(robot_name):
         assert "position" in " ".join(status.active_limits)
     assert worst["q"] <= 0.0 and worst["dq"] <= 1.0 and worst["tau"] <= 1.0, worst
     assert worst["dq"] > 0.9
+
+
+def test_disturbance_towards_a_limit_tightens_only_that_side(robot):
+    """A disturbance towards the upper limit lowers the upper bound by as much; one away from it
+    (towards the lower limit here) leaves that side's bound as it was."""
+    state = RobotState(robot)
+    state.update(0.5 * (robot.q_min + robot.q_max), 0.3 * robot.v_max)
+    lim = JointPositionLimit(robot.q_min, robot.q_max, robot.a_max)
+    plain = lim.compute_bounds(state, 1e-3)
+    a = np.where(np.arange(robot.n) % 2 == 0, 7.0, -7.0)
+    lim.set_disturbance(a)
+    pushed = lim.compute_bounds(state, 1e-3)
+    up = a > 0
+    assert np.allclose(pushed.upper[up], plain.upper[up] - 7.0) and np.array_equal(pushed.lower[up], plain.lower[up])
+    assert np.allclose(pushed.lower[~up], plain.lower[~up] + 7.0) and np.array_equal(pushed.upper[~up], plain.upper[~up])
+    lim.set_disturbance(None)
+    assert np.array_equal(lim.compute_bounds(state, 1e-3).upper, plain.upper)
+
+
+@pytest.mark.parametrize("external_torque", [False, True])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_push_towards_a_limit_is_braked_against(external_torque, sign):
+    """The iiwa14's wrist (joint 5, 0.04 kg m^2) runs at full speed towards a limit and, from 0.5
+    rad before it, is pushed on by 2 N m (47 rad/s^2, four times its a_max). Counting the
+    observer's external torque, the controller stops it at the margin; without, the push carries
+    it through the limit (so the test can fail)."""
+    from control_pin_plant import PinPlant
+    from scp_wbc.robot import load_robot
+
+    robot = load_robot("iiwa14")
+    plant = PinPlant(robot)
+    plant.reset(robot.q_home)
+    cfg = ControllerConfig()
+    cfg.frame.active = False
+    cfg.posture.weight, cfg.posture.kp = 1.0, 400.0
+    cfg.limits.external_torque = external_torque
+    controller = WholeBodyController(robot, cfg, dt=plant.dt)
+    controller.reset(robot.q_home)
+    j, margin = 4, cfg.limits.position_margin
+    limit = robot.q_max[j] if sign > 0 else robot.q_min[j]
+    q_ref = robot.q_home.copy()
+    q_ref[j] = limit + sign
+    controller.posture_task.q_ref = q_ref
+    beyond, tau_ratio = -np.inf, 0.0
+    for _ in range(3000):
+        tau, status = controller.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=np.eye(4)))
+        assert not status.fallback
+        push = np.zeros(robot.n)
+        if sign * (limit - plant.q[j]) < 0.5 + margin:
+            push[j] = 2.0 * sign
+        plant.step(tau, push)
+        beyond = max(beyond, sign * (plant.q[j] - limit))  # rad past the limit (negative: inside)
+        tau_ratio = max(tau_ratio, float(np.max(np.abs(tau) / robot.tau_max)))
+    if external_torque:
+        assert beyond <= -margin + 1e-3, beyond
+        assert abs(plant.dq[j]) < 0.05  # at rest against the push
+        assert tau_ratio <= 1.0
+    else:
+        assert beyond > 0.1, beyond
+
+
+def test_counting_the_external_torque_changes_nothing_away_from_the_limits():
+    """Tracking a tool reference around the iiwa14's home pose while pushed (3 N m on every joint
+    from 0.5 s): with and without ``limits.external_torque`` the torques agree bit for bit, as no
+    joint comes near a limit."""
+    from control_pin_plant import PinPlant
+    from scp_wbc.robot import load_robot
+
+    robot = load_robot("iiwa14")
+    runs = []
+    for external_torque in (False, True):
+        plant = PinPlant(robot)
+        plant.reset(robot.q_home)
+        cfg = ControllerConfig()
+        cfg.limits.external_torque = external_torque
+        controller = WholeBodyController(robot, cfg, dt=plant.dt)
+        controller.reset(robot.q_home)
+        T0 = robot.frame_pose(robot.q_home)
+        taus = []
+        for k in range(1500):
+            ref = T0.copy()
+            ref[:3, 3] += 0.1 * np.array([np.sin(2e-3 * k), np.cos(2e-3 * k) - 1.0, 0.0])
+            tau, status = controller.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=ref))
+            assert not status.fallback
+            taus.append(tau)
+            plant.step(tau, np.full(robot.n, 3.0) if k >= 500 else None)
+        gap = np.minimum(robot.work_max - plant.q, plant.q - robot.work_min)
+        assert gap.min() > 0.3
+        runs.append(np.array(taus))
+    assert np.abs(runs[1][500:] - runs[1][499]).max() > 1.0  # the push was felt
+    assert np.array_equal(runs[0], runs[1])

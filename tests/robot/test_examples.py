@@ -62,3 +62,25 @@ def test_joint_extremes_lists_the_trial_whose_elbow_flipped(tmp_path):
     out = run_example("joint_extremes.py", str(tmp_path / "ev"), "--trials", "2", cwd=tmp_path)
     assert "2 trials, joint 4 largest +0.60 rad; 1 above -0.35 rad" in out  # g1_t2 is trial 2: left out
     assert "g0_t0: largest +0.60 rad, ended budget, past 0 rad at 0.7 s" in out and "g0_t1" not in out
+
+
+def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
+    """A 1.5 s operator trial on the whiteboard: --near lists it when the distance is generous and
+    not when it is tiny; --trial plays it again bit for bit, with the option on and off (the
+    operator keeps its joints far from their limits there)."""
+    ev = tmp_path / "ev"
+    res = subprocess.run([sys.executable, "-m", "scp_wbc.cli", "eval", "--task", "whiteboard", "--method", "expert",
+                          "--closed-loop", "--groups", "1", "--trials", "1", "--time-budget", "1.5", "--latency",
+                          "0.05", "--save-logs", "--no-progress", "--out", str(ev)],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT, env={**ENV, "MUJOCO_GL": "egl"})
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = run_example("joint_limit_replay.py", str(ev), "--near", "5.0", cwd=ROOT)
+    assert "1 trials, 1 within 5 rad" in out and "g0_t0: joint" in out
+    out = run_example("joint_limit_replay.py", str(ev), "--near", "0.01", cwd=ROOT)
+    assert "1 trials, 0 within 0.01 rad" in out and "g0_t0" not in out
+    for flag in ("on", "off"):
+        out = run_example("joint_limit_replay.py", str(ev), "--trial", "0", "0", "--external-torque", flag, cwd=ROOT)
+        assert f"external_torque {flag == 'on'}" in out and "unsafe events: none" in out
+        assert "repeated bit for bit" in out, out
+        clearance = [float(c) for c in re.search(r"per joint\): (.*)", out).group(1).split()]
+        assert len(clearance) == 7 and min(clearance) > 0.0

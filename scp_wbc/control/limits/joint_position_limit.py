@@ -19,6 +19,12 @@ class JointPositionLimit(Limit):
     A joint already inside the margin (or beyond the limit) is never asked to decelerate harder
     than ``a_max``: the upper bound is at least ``-a_max`` (lower bound at most ``+a_max``), so the
     bounds stay achievable and the joint is pushed back out.
+
+    :meth:`set_disturbance` gives the joint acceleration the QP's ``qdd`` does not contain (rad/s^2:
+    an external torque, a force feed-forward, through ``M^-1``). The bounds then hold for
+    ``qdd + disturbance``: a part that drives a joint towards a limit is braked against (the QP may
+    then ask for more than ``a_max``: the extra torque cancels the disturbance), and one that
+    drives it away is not relied on.
     """
 
     name = "position"
@@ -29,6 +35,11 @@ class JointPositionLimit(Limit):
         self.q_hi = np.asarray(q_max, float) - margin
         self.a_brake = brake_fraction * np.asarray(a_max, float)
         self.a_max = np.asarray(a_max, float)
+        self.disturbance: np.ndarray | None = None
+
+    def set_disturbance(self, accel: np.ndarray | None) -> None:
+        """Joint acceleration (n,) rad/s^2 added to the QP's ``qdd`` this tick; None: none."""
+        self.disturbance = None if accel is None else np.asarray(accel, float)
 
     def compute_bounds(self, state: RobotState, dt: float, bias: np.ndarray | None = None) -> Bounds:
         q, dq = state.q, state.dq
@@ -39,6 +50,9 @@ class JointPositionLimit(Limit):
         lower = np.maximum((-np.sqrt(two_ab * np.maximum(d_lo, 0.0)) - dq) / dt, -d_lo / dt**2)
         upper = np.maximum(upper, -self.a_max)
         lower = np.minimum(lower, self.a_max)
+        if self.disturbance is not None:
+            upper = upper - np.maximum(self.disturbance, 0.0)
+            lower = lower - np.minimum(self.disturbance, 0.0)
         mid = 0.5 * (upper + lower)
         bad = lower > upper
         upper = np.where(bad, mid, upper)
