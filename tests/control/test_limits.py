@@ -198,6 +198,7 @@ def test_counting_the_external_torque_changes_nothing_away_from_the_limits():
             plant.step(tau, np.full(robot.n, 3.0) if k >= 500 else None)
         gap = np.minimum(robot.work_max - plant.q, plant.q - robot.work_min)
         assert gap.min() > 0.3
+        # the observer saw the push, so the option had a disturbance to count
+        assert np.allclose(controller.estimator.external_torque, 3.0, atol=0.3)
         runs.append(np.array(taus))
-    assert np.abs(runs[1][500:] - runs[1][499]).max() > 1.0  # the push was felt
     assert np.array_equal(runs[0], runs[1])
