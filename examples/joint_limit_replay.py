@@ -6,8 +6,8 @@ position limit counting the external torque or not.
 
 ``--near D`` reads the run logs under DIR/logs (``eval --save-logs``) and lists each trial in
 which a joint came within D rad of the limit the controller keeps it inside (the robot file's
-working range less ``controller.limits.position_margin``), with the joint (from 1) and how the
-trial ended. ``--trial G K`` plays trial K of group G again (its layout, seed and the
+working range less the task's ``controller.limits.position_margin``), with the joint (from 1)
+and how the trial ended. ``--trial G K`` plays trial K of group G again (its layout, seed and the
 evaluation's fixed latency) with ``controller.limits.external_torque`` set as given (default:
 the task file's), prints how it ended, its unsafe events and how far each joint stayed from its
 hardware limits, and whether it repeated the saved run log bit for bit.
@@ -25,15 +25,16 @@ from scp_wbc.eval.log import RunLog
 
 def near_limits(eval_dir: str, distance: float) -> None:
     """Print the trials of ``eval_dir`` whose joints came within ``distance`` rad of the kept limits."""
-    from scp_wbc.control.config import LimitsConfig
     from scp_wbc.eval.loop_eval import load_spec
     from scp_wbc.robot import load_robot
+    from scp_wbc.sim.task import load_task
 
     files = sorted(Path(eval_dir, "logs").glob("g*_t*.npz"))
     if not files:
         raise SystemExit(f"{eval_dir}: no run logs under logs/ (run eval with --save-logs)")
-    robot = load_robot(load_spec(eval_dir).robot)
-    margin = LimitsConfig().position_margin
+    spec = load_spec(eval_dir)
+    robot = load_robot(spec.robot, ee_frame=spec.ee_frame)
+    margin = load_task(spec.task).controller.limits.position_margin  # the margin the trials ran with
     lo, hi = robot.work_min + margin, robot.work_max - margin
     listed = []
     for f in files:
