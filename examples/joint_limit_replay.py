@@ -1,16 +1,18 @@
 """Which trials of an evaluation came near a joint limit, and one trial replayed with the joint
-position limit counting the external torque or not.
+limits counting the external torque or not.
 
     python examples/joint_limit_replay.py runs/eval16r/windscreen/scp --near 0.2
     python examples/joint_limit_replay.py runs/eval25/windscreen/scp --trial 2 4 [--external-torque off]
+    python examples/joint_limit_replay.py runs/eval25/windscreen/scp --trial 2 4 --velocity-external-torque on
 
 ``--near D`` reads the run logs under DIR/logs (``eval --save-logs``) and lists each trial in
 which a joint came within D rad of the limit the controller keeps it inside (the robot file's
 working range less the task's ``controller.limits.position_margin``), with the joint (from 1)
 and how the trial ended. ``--trial G K`` plays trial K of group G again (its layout, seed and the
-evaluation's fixed latency) with ``controller.limits.external_torque`` set as given (default:
-the task file's), prints how it ended, its unsafe events and how far each joint stayed from its
-hardware limits, and whether it repeated the saved run log bit for bit.
+evaluation's fixed latency) with ``controller.limits.external_torque`` (the position limit) and
+``velocity_external_torque`` (the velocity limit) set as given (default: the task file's), prints
+how it ended, its unsafe events, how far each joint stayed from its hardware limits, each joint's
+highest speed as a share of its v_max, and whether it repeated the saved run log bit for bit.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ def near_limits(eval_dir: str, distance: float) -> None:
     print("\n".join(listed))
 
 
-def replay(eval_dir: str, group: int, trial: int, external_torque: bool | None) -> None:
+def replay(eval_dir: str, group: int, trial: int, external_torque: bool | None,
+           velocity_external_torque: bool | None = None) -> None:
     """Play one trial again and report its outcome and joint-limit clearance."""
     from scp_wbc.eval.episode import load_setup, run_trial
     from scp_wbc.eval.loop_eval import trial_replay
@@ -60,17 +63,21 @@ def replay(eval_dir: str, group: int, trial: int, external_torque: bool | None) 
     limits = setup.task.controller.limits
     if external_torque is not None:
         limits.external_torque = external_torque
+    if velocity_external_torque is not None:
+        limits.velocity_external_torque = velocity_external_torque
     loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
     log, _ = run_trial(setup, seed=rp.seed, layout=rp.layout, loop=loop,
                        disturbances=Disturbances(**dict(spec.disturbances)))
     r = setup.robot
     clearance = np.minimum(r.q_max - log.q, log.q - r.q_min).min(axis=0)
     print(f"{spec.method} on {setup.task.name}, group {group} trial {trial}, external_torque "
-          f"{limits.external_torque}: ended {log.meta['ended']} after {log.meta['sim_time']:.3f} s, "
+          f"{limits.external_torque}, velocity_external_torque {limits.velocity_external_torque}: ended {log.meta['ended']} after {log.meta['sim_time']:.3f} s, "
           f"{len(log.meta.get('cells_left_xy') or [])} cells left, peak force {float(log.force_gt.max()):.1f} N")
     print("unsafe events:", ", ".join(f"{e['kind']} at {e['time']:.3f} s ({e['detail']})" for e in log.events)
           or "none")
     print("closest to the hardware limits (rad, per joint):", " ".join(f"{c:+.4f}" for c in clearance))
+    speed = np.abs(log.dq).max(axis=0) / r.v_max
+    print("highest speed, share of v_max (per joint):", " ".join(f"{s:.4f}" for s in speed))
     saved = Path(eval_dir, "logs", f"g{group}_t{trial}.npz")
     if saved.is_file():
         old = RunLog.load(saved)
@@ -86,14 +93,19 @@ def main() -> None:
     ap.add_argument("--trial", type=int, nargs=2, default=None, metavar=("G", "K"), help="replay this trial")
     ap.add_argument("--external-torque", choices=("on", "off"), default=None,
                     help="controller.limits.external_torque for the replay (default: the task file's)")
+    ap.add_argument("--velocity-external-torque", choices=("on", "off"), default=None,
+                    help="controller.limits.velocity_external_torque for the replay (default: the task file's)")
     args = ap.parse_args()
     if (args.near is None) == (args.trial is None):
         ap.error("give one of --near D or --trial G K")
     if args.near is not None:
         near_limits(args.eval_dir, args.near)
     else:
-        flag = None if args.external_torque is None else args.external_torque == "on"
-        replay(args.eval_dir, args.trial[0], args.trial[1], flag)
+        def flag(v: str | None) -> bool | None:
+            return None if v is None else v == "on"
+
+        replay(args.eval_dir, args.trial[0], args.trial[1], flag(args.external_torque),
+               flag(args.velocity_external_torque))
 
 
 if __name__ == "__main__":

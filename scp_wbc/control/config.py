@@ -164,11 +164,14 @@ class LimitsConfig:
     brakes against the joint acceleration the QP does not command: the momentum observer's
     external joint torque plus the force task's feed-forward, through ``M^-1``
     (:meth:`~scp_wbc.control.limits.JointPositionLimit.set_disturbance`); an impact or a push
-    towards a limit then cannot carry a joint past it.
+    towards a limit then cannot carry a joint past it. With ``velocity_external_torque`` the
+    velocity limit counts the same acceleration (off by default: the windscreen trials ride the
+    velocity limit, and every result was run without it).
     """
 
     position: bool = True
     external_torque: bool = True
+    velocity_external_torque: bool = False
     velocity: bool = True
     torque: bool = True
     position_margin: float = 0.05

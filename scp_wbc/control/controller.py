@@ -344,12 +344,14 @@ class WholeBodyController:
         dt = self.dt
         lb, ub = -self._big, self._big
         pb = None
+        count = c.limits.external_torque or c.limits.velocity_external_torque
+        accel = self.disturbance_accel(state, feed_forward) if count else None
         if c.limits.position:
-            self.position_limit.set_disturbance(self.disturbance_accel(state, feed_forward)
-                                                if c.limits.external_torque else None)
+            self.position_limit.set_disturbance(accel if c.limits.external_torque else None)
             pb = self.position_limit.compute_bounds(state, dt)
             lb, ub = pb.lower, pb.upper
         if c.limits.velocity:
+            self.velocity_limit.set_disturbance(accel if c.limits.velocity_external_torque else None)
             vb = self.velocity_limit.compute_bounds(state, dt)
             lb, ub = np.maximum(lb, vb.lower), np.minimum(ub, vb.upper)
             if (lb > ub).any():  # position and velocity bounds disagree: the velocity bound wins

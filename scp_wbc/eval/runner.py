@@ -625,14 +625,18 @@ def guard_joint_limits(ctrl: Any, tau: np.ndarray) -> np.ndarray:
     ``qdd = M^-1 (tau - h)`` is clipped component-wise to ``[lb, ub]`` of
     ``ctrl.position_limit`` / ``ctrl.velocity_limit`` at the controller's current state and
     mapped back, ``tau' = M qdd + h``; with ``controller.limits.external_torque`` the position
-    bounds brake against the observer's external torque as in the QP. Leaves ``tau`` unchanged
+    bounds (and with ``velocity_external_torque`` the velocity bounds) brake against the observer's
+    external torque as in the QP. Leaves ``tau`` unchanged
     while no bound binds.
     """
     st = ctrl.state
     dt = ctrl.dt
     M, h = st.M, st.h
     qdd = np.linalg.solve(M, np.asarray(tau, float) - h)
-    ctrl.position_limit.set_disturbance(ctrl.disturbance_accel(st) if ctrl.config.limits.external_torque else None)
+    lc = ctrl.config.limits
+    accel = ctrl.disturbance_accel(st) if lc.external_torque or lc.velocity_external_torque else None
+    ctrl.position_limit.set_disturbance(accel if lc.external_torque else None)
+    ctrl.velocity_limit.set_disturbance(accel if lc.velocity_external_torque else None)
     pb = ctrl.position_limit.compute_bounds(st, dt)
     vb = ctrl.velocity_limit.compute_bounds(st, dt)
     lb = np.maximum(pb.lower, vb.lower)

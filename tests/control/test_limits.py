@@ -202,3 +202,68 @@ def test_counting_the_external_torque_changes_nothing_away_from_the_limits():
         assert np.allclose(controller.estimator.external_torque, 3.0, atol=0.3)
         runs.append(np.array(taus))
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_velocity_disturbance_tightens_only_the_side_it_speeds_towards(robot):
+    """A disturbance that speeds a joint up towards +v lowers the velocity limit's upper bound by
+    as much and leaves the lower one; towards -v the mirror; None restores the plain bounds."""
+    state = RobotState(robot)
+    state.update(robot.q_home, 0.5 * robot.v_max)
+    lim = JointVelocityLimit(robot.v_max)
+    plain = lim.compute_bounds(state, 1e-3)
+    a = np.where(np.arange(robot.n) % 2 == 0, 9.0, -9.0)
+    lim.set_disturbance(a)
+    pushed = lim.compute_bounds(state, 1e-3)
+    up = a > 0
+    assert np.allclose(pushed.upper[up], plain.upper[up] - 9.0) and np.array_equal(pushed.lower[up], plain.lower[up])
+    assert np.allclose(pushed.lower[~up], plain.lower[~up] + 9.0) and np.array_equal(pushed.upper[~up], plain.upper[~up])
+    lim.set_disturbance(None)
+    assert np.array_equal(lim.compute_bounds(state, 1e-3).lower, plain.lower)
+
+
+@pytest.mark.parametrize("counted", [False, True])
+def test_a_push_along_the_motion_cannot_speed_a_joint_past_its_velocity_limit(counted):
+    """The iiwa14's wrist (joint 5, v_max 2.27 rad/s) is driven at its velocity limit (95 % of
+    v_max) and pushed on along its motion by a torque that rises to 6 N m over 20 ms (about
+    150 rad/s^2 on its 0.04 kg m^2). Counting the observer's external torque in the velocity
+    limit, its speed stays within the hardware's v_max and settles at the limit's 95 %; without,
+    each tick's push carries it past v_max (so the test can fail). The position limit counts the
+    torque in both runs."""
+    from control_pin_plant import PinPlant
+    from scp_wbc.robot import load_robot
+
+    robot = load_robot("iiwa14")
+    plant = PinPlant(robot)
+    j = 4
+    q0 = robot.q_home.copy()
+    q0[j] = robot.work_min[j] + 0.3
+    plant.reset(q0)
+    cfg = ControllerConfig()
+    cfg.frame.active = False
+    cfg.posture.weight, cfg.posture.kp = 1.0, 400.0
+    cfg.limits.velocity_external_torque = counted
+    controller = WholeBodyController(robot, cfg, dt=plant.dt)
+    controller.reset(q0)
+    q_ref = q0.copy()
+    q_ref[j] = robot.work_max[j] + 1.0
+    controller.posture_task.q_ref = q_ref
+    v_lim = (1.0 - cfg.limits.velocity_margin) * robot.v_max[j]
+    pushed, speeds = False, []
+    for _ in range(1200):
+        tau, status = controller.update(plant.q, plant.dq, plant.applied_torque, Reference(pose=np.eye(4)))
+        assert not status.fallback
+        pushed = pushed or plant.dq[j] > 0.99 * v_lim
+        push = np.zeros(robot.n)
+        if pushed:
+            push[j] = 6.0 * min(1.0, (len(speeds) + 1) / 20.0)
+        plant.step(tau, push)
+        if pushed:
+            speeds.append(plant.dq[j])
+    assert plant.q[j] < robot.work_max[j] - 1.0  # the position limit never braked
+    speeds = np.array(speeds)
+    assert len(speeds) > 300
+    if counted:
+        assert speeds.max() <= robot.v_max[j], speeds.max()
+        assert abs(speeds[-100:].max() - v_lim) <= 0.005 * v_lim, speeds[-100:].max()
+    else:
+        assert speeds[-100:].min() > robot.v_max[j], speeds[-100:].min()

@@ -66,8 +66,9 @@ def test_joint_extremes_lists_the_trial_whose_elbow_flipped(tmp_path):
 
 def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
     """A 1.5 s operator trial on the whiteboard: --near lists it when the distance is generous and
-    not when it is tiny; --trial plays it again bit for bit, with the option on and off (the
-    operator keeps its joints far from their limits there)."""
+    not when it is tiny; --trial plays it again bit for bit, with the position limit's option on
+    and off and with the velocity limit's on (the operator keeps its joints far from their limits
+    there), and prints each joint's clearance and highest speed."""
     ev = tmp_path / "ev"
     res = subprocess.run([sys.executable, "-m", "scp_wbc.cli", "eval", "--task", "whiteboard", "--method", "expert",
                           "--closed-loop", "--groups", "1", "--trials", "1", "--time-budget", "1.5", "--latency",
@@ -78,9 +79,14 @@ def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
     assert "1 trials, 1 within 5 rad" in out and "g0_t0: joint" in out
     out = run_example("joint_limit_replay.py", str(ev), "--near", "0.01", cwd=ROOT)
     assert "1 trials, 0 within 0.01 rad" in out and "g0_t0" not in out
-    for flag in ("on", "off"):
-        out = run_example("joint_limit_replay.py", str(ev), "--trial", "0", "0", "--external-torque", flag, cwd=ROOT)
-        assert f"external_torque {flag == 'on'}" in out and "unsafe events: none" in out
+    for option, flag, expect in (("--external-torque", "on", ("True", "False")),
+                                 ("--external-torque", "off", ("False", "False")),
+                                 ("--velocity-external-torque", "on", ("True", "True"))):
+        out = run_example("joint_limit_replay.py", str(ev), "--trial", "0", "0", option, flag, cwd=ROOT)
+        assert re.search(r"trial 0, external_torque (\w+), velocity_external_torque (\w+):", out).groups() == expect
+        assert "unsafe events: none" in out
         assert "repeated bit for bit" in out, out
         clearance = [float(c) for c in re.search(r"per joint\): (.*)", out).group(1).split()]
         assert len(clearance) == 7 and min(clearance) > 0.0
+        speed = [float(c) for c in re.search(r"v_max \(per joint\): (.*)", out).group(1).split()]
+        assert len(speed) == 7 and 0.0 < max(speed) <= 0.96
