@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "scp_wbc.eval.commands",
     "scp_wbc.eval.loop_commands",
     "scp_wbc.bench.commands",
+    "scp_wbc.numerics",
 )
 
 
@@ -37,6 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"scp-wbc {__version__}")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
+    parser.add_argument("--numerics", choices=("native", "portable"), default=None,
+                        help="CPU code paths of numpy, OpenBLAS, ProxSuite and torch: each library's own "
+                             "choice for this CPU (native, the default) or their AVX2 paths (portable), so "
+                             "that runs on CPUs that differ above AVX2 repeat bit for bit (scp_wbc.numerics; "
+                             "also SCP_WBC_NUMERICS=portable)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -49,9 +55,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _requested_numerics(argv: list[str]) -> str | None:
+    """The value of a top-level ``--numerics`` (before the subcommand), read before any library loads."""
+    for k, a in enumerate(argv):
+        if not a.startswith("-"):
+            return None  # the subcommand: what follows is its own
+        if a == "--numerics" and k + 1 < len(argv):
+            return argv[k + 1]
+        if a.startswith("--numerics="):
+            return a.split("=", 1)[1]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
+    numerics_mode = _requested_numerics(argv)
+    if numerics_mode in ("native", "portable"):  # other values: argparse reports them below
+        from scp_wbc import numerics
+
+        try:
+            numerics.request(numerics_mode)
+        except numerics.NumericsError as exc:
+            print(f"scp-wbc: error: {exc}", file=sys.stderr)
+            return 2
+    parser = build_parser()
     # `bench NAME ...`: everything after NAME belongs to the benchmark's own parser
     bench_args = None
     first = next((k for k, a in enumerate(argv) if not a.startswith("-")), None)

@@ -19,6 +19,8 @@ from typing import Any
 
 #: Record fields that measure the machine, not the trial: ignored when testing "identical".
 TIMING_FIELDS = ("rtf", "policy_ms", "wall_time")
+#: Trial-record fields on how a trial ran, not what it gave (the CPU code paths: scp_wbc.numerics).
+PROVENANCE_FIELDS = ("numerics",)
 #: spec.json keys that must agree for two directories to hold the same trials.
 SAME_TRIALS_KEYS = ("task", "robot", "seed", "time_budget")
 
@@ -33,7 +35,8 @@ class Comparison:
 
     ``gained`` / ``lost``: (group, trial) that B cleaned and A did not / the reverse;
     ``p_value``: exact two-sided sign test of gained against lost (1.0 when both are 0);
-    ``differences``: spec.json keys other than the trial-defining ones whose values differ.
+    ``differences``: spec.json keys other than the trial-defining ones whose values differ, and
+    ``numerics`` when the trials ran on other CPU code paths (:mod:`scp_wbc.numerics`).
     """
 
     common: int
@@ -120,8 +123,19 @@ def same_trials_task(task_a: str, task_b: str) -> bool:
 
 
 def _identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    keys = (set(a) | set(b)) - set(TIMING_FIELDS)
+    keys = (set(a) | set(b)) - set(TIMING_FIELDS) - set(PROVENANCE_FIELDS)
     return all(a.get(k) == b.get(k) for k in keys)
+
+
+def _numerics_label(rec: dict[str, Any]) -> str:
+    """The CPU code paths a trial ran on, in one line (records written before they were kept:
+    ``not recorded``)."""
+    n = rec.get("numerics")
+    if not isinstance(n, dict):
+        return "not recorded"
+    return (f"{n.get('mode')}: OpenBLAS {n.get('openblas_core')}, torch {n.get('torch_cpu_capability')}, "
+            f"oneDNN {'on' if n.get('torch_onednn') else 'off'}, {n.get('proxsuite_build')}, "
+            f"numpy AVX-512 {'on' if n.get('numpy_avx512f') else 'off'}")
 
 
 def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
@@ -143,6 +157,9 @@ def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
                    and spec_a.get(k) != spec_b.get(k)}
     ta, tb = load_trials(a), load_trials(b)
     keys = sorted(set(ta) & set(tb))
+    modes_a, modes_b = (sorted({_numerics_label(t[k]) for k in keys}) for t in (ta, tb))
+    if modes_a != modes_b:  # trials run on other CPU code paths need not repeat bit for bit
+        differences["numerics"] = (modes_a, modes_b)
     c = Comparison(common=len(keys), only_a=len(set(ta) - set(tb)), only_b=len(set(tb) - set(ta)),
                    identical=0, success_a=0, success_b=0, differences=differences)
     for key in keys:

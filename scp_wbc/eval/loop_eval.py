@@ -69,6 +69,9 @@ def _init_worker(spec_dict: dict[str, Any], parent_pid: int | None = None) -> No
     spec = EvalSpec(**spec_dict)
     _WORKER["spec"] = spec
     _WORKER["setup"] = _setup(spec)
+    from scp_wbc import numerics
+
+    _WORKER["numerics"] = numerics.report()  # the code paths this process's trials ran on
 
 
 class TrialNotFoundError(LookupError):
@@ -144,7 +147,8 @@ def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
         log.save(Path(out) / "logs" / f"g{g}_t{k}.npz")
     m = trial_metrics(log)
     return {"group": g, "trial": k, **m.to_json(), "rtf": res.rtf, "sim_time": res.sim_time,
-            "ended": res.ended, "policy_ms": res.timing.get("policy", {}).get("mean_ms")}
+            "ended": res.ended, "policy_ms": res.timing.get("policy", {}).get("mean_ms"),
+            "numerics": _WORKER["numerics"]}
 
 
 def read_trials(path: Path) -> dict[tuple[int, int], dict[str, Any]]:

@@ -19,6 +19,7 @@ import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
+from scp_wbc import numerics
 from scp_wbc.policy.config import EXTRA_DIMS, PolicyConfig
 from scp_wbc.policy.dataset import ShapeMeta, proprio_vector, resize_images
 from scp_wbc.policy.encoders import ProprioMLP, ResNet18GN, center_crop, random_crop
@@ -27,6 +28,8 @@ from scp_wbc.policy.normalizer import LinearNormalizer
 from scp_wbc.policy.rotation import make_sign_consistent, rot6d_to_quat
 from scp_wbc.policy.transformer_denoiser import TransformerDenoiser
 from scp_wbc.policy.unet1d import ConditionalUnet1D
+
+numerics.configure_torch(torch)  # portable numerics: no oneDNN convolutions
 
 
 class DiffusionPolicy(nn.Module):

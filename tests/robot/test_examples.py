@@ -90,3 +90,16 @@ def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
         assert len(clearance) == 7 and min(clearance) > 0.0
         speed = [float(c) for c in re.search(r"v_max \(per joint\): (.*)", out).group(1).split()]
         assert len(speed) == 7 and 0.0 < max(speed) <= 0.96
+
+
+def test_numerics_paths_runs_each_row_on_its_code_paths():
+    """Six rows, each in its own process: the first differs from itself by nothing, and the
+    portable row runs every library on its AVX2 path with oneDNN off."""
+    out = run_example("numerics_paths.py", "--ticks", "600", "--checkpoint", "", cwd=ROOT)
+    rows = [line for line in out.splitlines() if line.startswith(("native", "OpenBLAS", "numpy", "torch", "portable"))]
+    assert len(rows) == 6, out
+    native = rows[0].split()
+    assert native[-3:] == ["0", "--", "same"], rows[0]
+    portable = rows[-1].split("numerics portable)")[1].split()
+    assert portable[:5] == ["Haswell", "proxsuite_pywrap_avx2", "AVX2", "off", "off"], rows[-1]
+    assert portable[-2] == "--" and float(portable[-3]) >= 0.0
