@@ -90,7 +90,7 @@ def apply() -> None:
     for each library that was imported before and so keeps its native kernels.
 
     Raises:
-        NumericsError: ``portable`` on a CPU without AVX2 (x86-64 only).
+        NumericsError: ``portable`` on a CPU without AVX2 (read from ``/proc/cpuinfo``: x86-64 Linux).
     """
     if mode() != "portable":
         return
@@ -124,6 +124,8 @@ def _load_proxsuite_avx2() -> None:
     spec = importlib.util.find_spec("proxsuite")
     if spec is None or not spec.submodule_search_locations:
         return
+    import numpy  # noqa: F401 - loaded first, as proxsuite's own __init__ does (OpenMP linkage)
+
     pkg = types.ModuleType("proxsuite")
     pkg.__path__ = list(spec.submodule_search_locations)
     pkg.__file__ = spec.origin
