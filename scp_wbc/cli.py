@@ -55,11 +55,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _subcommand_index(argv: list[str]) -> int | None:
+    """Index of the subcommand in ``argv`` (the first word that is not a top-level option or its value)."""
+    k = 0
+    while k < len(argv):
+        if argv[k] == "--numerics":
+            k += 2
+        elif argv[k].startswith("-"):
+            k += 1
+        else:
+            return k
+    return None
+
+
 def _requested_numerics(argv: list[str]) -> str | None:
     """The value of a top-level ``--numerics`` (before the subcommand), read before any library loads."""
-    for k, a in enumerate(argv):
-        if not a.startswith("-"):
-            return None  # the subcommand: what follows is its own
+    end = _subcommand_index(argv)
+    for k, a in enumerate(argv[:end]):
         if a == "--numerics" and k + 1 < len(argv):
             return argv[k + 1]
         if a.startswith("--numerics="):
@@ -81,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     # `bench NAME ...`: everything after NAME belongs to the benchmark's own parser
     bench_args = None
-    first = next((k for k, a in enumerate(argv) if not a.startswith("-")), None)
+    first = _subcommand_index(argv)
     if first is not None and argv[first] == "bench" and len(argv) > first + 1 and not argv[first + 1].startswith("-"):
         bench_args, argv = argv[first + 2:], argv[:first + 2]
     args = parser.parse_args(argv)

@@ -91,3 +91,10 @@ def test_evaluation_workers_run_on_the_portable_paths(tmp_path):
     res = _cli("compare", str(tmp_path / "native"), str(tmp_path / "portable"))
     assert res.returncode == 0, res.stderr[-2000:]
     assert "numerics:" in res.stdout and "portable: OpenBLAS Haswell, torch AVX2" in res.stdout
+
+
+def test_a_benchmark_takes_its_own_options_after_the_numerics_flag():
+    res = _cli("--numerics", "portable", "bench", "mapping", "--json", "--repeats", "2")
+    assert res.returncode == 0, res.stderr[-2000:]
+    figs = [json.loads(line) for line in res.stdout.splitlines() if line.startswith("{")]
+    assert any(f["figure"] == "map_segment_median" and f["value"] > 0 for f in figs)
