@@ -71,7 +71,8 @@ def replay(eval_dir: str, group: int, trial: int, external_torque: bool | None,
     r = setup.robot
     clearance = np.minimum(r.q_max - log.q, log.q - r.q_min).min(axis=0)
     print(f"{spec.method} on {setup.task.name}, group {group} trial {trial}, external_torque "
-          f"{limits.external_torque}, velocity_external_torque {limits.velocity_external_torque}: ended {log.meta['ended']} after {log.meta['sim_time']:.3f} s, "
+          f"{limits.external_torque}, velocity_external_torque {limits.velocity_external_torque}: "
+          f"ended {log.meta['ended']} after {log.meta['sim_time']:.3f} s, "
           f"{len(log.meta.get('cells_left_xy') or [])} cells left, peak force {float(log.force_gt.max()):.1f} N")
     print("unsafe events:", ", ".join(f"{e['kind']} at {e['time']:.3f} s ({e['detail']})" for e in log.events)
           or "none")
