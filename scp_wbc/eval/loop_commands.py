@@ -181,7 +181,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
           time_budget: float | None, latency: Any, out: Path, viz: bool, replay: bool, ee_frame: str | None,
           disturbances: dict[str, Any], method_options: list[str] | None = None, layout: Any = None,
           extra_meta: dict[str, Any] | None = None) -> tuple[dict[str, Any], Any, Any]:
-    from scp_wbc import __version__
+    from scp_wbc import __version__, numerics
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.episode import load_setup, run_trial
     from scp_wbc.eval.loop_viewer import LoopViewer
@@ -208,7 +208,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     config = {"checkpoint": str(setup.checkpoint) if setup.checkpoint else None, "time_budget": res.time_budget,
               "latency": latency, "disturbances": disturbances, "method_options": list(method_options or []),
               "runner": "closed_loop", "rtf": res.rtf,
-              "ended": res.ended, "timing": res.timing}
+              "ended": res.ended, "timing": res.timing, "numerics": numerics.report()}
     rec = results_record(task, robot, method, summary, seed, config)
     rec["version"] = __version__
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))

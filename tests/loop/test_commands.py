@@ -41,6 +41,8 @@ def test_run_expert_writes_record_log_and_replay(tmp_path, capsys):
     recs = json.loads((out / "results.json").read_text())
     assert len(recs) == 1 and all(k in recs[0] for k in FIELDS)
     assert recs[0]["method"] == "expert" and recs[0]["trials"] == 1
+    numerics = recs[0]["config"]["numerics"]  # the CPU code paths it ran on
+    assert numerics["mode"] == "native" and numerics["proxsuite_build"].startswith("proxsuite_pywrap")
     log = RunLog.load(out / "log.npz")
     assert log.time[-1] == pytest.approx(1.5, abs=0.02)
     assert log.ref_pos.shape == (len(log.time), 3)  # the reference the controller was sent
