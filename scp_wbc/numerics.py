@@ -7,7 +7,7 @@ torch's ATen kernels and oneDNN convolutions, MKL. Each choice rounds differentl
 bits, and a closed loop of 60 000 controller ticks and hundreds of policy calls turns those bits
 into another trajectory: the same trial, seed and code give another run log on another CPU.
 
-``portable`` numerics pin each library to its AVX2 code path (every x86-64 CPU since 2013-2015
+``portable`` numerics pin each library to its AVX2 code path (most x86-64 CPUs since 2013-2015
 has it) and route torch's convolutions through ATen and MKL rather than oneDNN, so that machines
 that differ only above AVX2 (AVX-512, other OpenBLAS core types, cache sizes) run the same
 kernels. The settings are environment variables the libraries read when they load,
