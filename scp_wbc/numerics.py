@@ -9,7 +9,7 @@ into another trajectory: the same trial, seed and code give another run log on a
 
 ``portable`` numerics pin each library to its AVX2 code path (most x86-64 CPUs since 2013-2015
 has it) and route torch's convolutions through ATen and MKL rather than oneDNN, so that machines
-that differ only above AVX2 (AVX-512, other OpenBLAS core types, cache sizes) run the same
+that differ only above AVX2 (AVX-512, other OpenBLAS core types, other CPU models) run the same
 kernels. The settings are environment variables the libraries read when they load,
 so they must be in place before numpy, torch or ProxSuite are imported: set
 ``SCP_WBC_NUMERICS=portable`` in the environment, or pass ``scp-wbc --numerics portable``.
@@ -183,8 +183,8 @@ def report() -> dict[str, Any]:
 
 def configure_torch(torch: Any) -> None:
     """Portable mode: torch's convolutions through ATen and MKL (pinned by ``MKL_CBWR``) instead
-    of oneDNN, whose kernels and blocking follow the CPU beyond its instruction set (its cache
-    sizes). Called where the policy's network is defined; a no-op for ``native``."""
+    of oneDNN, whose kernel choice can follow the CPU model beyond its instruction set. Called
+    where the policy's network is defined; a no-op for ``native``."""
     if mode() == "portable":
         torch.backends.mkldnn.enabled = False
 
