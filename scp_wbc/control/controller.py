@@ -344,14 +344,11 @@ class WholeBodyController:
         dt = self.dt
         lb, ub = -self._big, self._big
         pb = None
-        count = c.limits.external_torque or c.limits.velocity_external_torque
-        accel = self.disturbance_accel(state, feed_forward) if count else None
+        self.set_limit_disturbances(state, feed_forward)
         if c.limits.position:
-            self.position_limit.set_disturbance(accel if c.limits.external_torque else None)
             pb = self.position_limit.compute_bounds(state, dt)
             lb, ub = pb.lower, pb.upper
         if c.limits.velocity:
-            self.velocity_limit.set_disturbance(accel if c.limits.velocity_external_torque else None)
             vb = self.velocity_limit.compute_bounds(state, dt)
             lb, ub = np.maximum(lb, vb.lower), np.minimum(ub, vb.upper)
             if (lb > ub).any():  # position and velocity bounds disagree: the velocity bound wins
@@ -364,6 +361,15 @@ class WholeBodyController:
         else:
             C, l, u = state.M, -self._big, self._big
         return lb, ub, C, l, u, pb
+
+    def set_limit_disturbances(self, state: RobotState, feed_forward: np.ndarray | None = None) -> None:
+        """Give the position limit (``limits.external_torque``) and the velocity limit
+        (``limits.velocity_external_torque``) this tick's :meth:`disturbance_accel`, or none."""
+        lc = self.config.limits
+        counted = lc.external_torque or lc.velocity_external_torque
+        accel = self.disturbance_accel(state, feed_forward) if counted else None
+        self.position_limit.set_disturbance(accel if lc.external_torque else None)
+        self.velocity_limit.set_disturbance(accel if lc.velocity_external_torque else None)
 
     def disturbance_accel(self, state: RobotState, feed_forward: np.ndarray | None = None) -> np.ndarray:
         """The joint acceleration (n,) rad/s^2 that the torque adds beyond the QP's ``qdd``: ``M^-1``

@@ -633,10 +633,7 @@ def guard_joint_limits(ctrl: Any, tau: np.ndarray) -> np.ndarray:
     dt = ctrl.dt
     M, h = st.M, st.h
     qdd = np.linalg.solve(M, np.asarray(tau, float) - h)
-    lc = ctrl.config.limits
-    accel = ctrl.disturbance_accel(st) if lc.external_torque or lc.velocity_external_torque else None
-    ctrl.position_limit.set_disturbance(accel if lc.external_torque else None)
-    ctrl.velocity_limit.set_disturbance(accel if lc.velocity_external_torque else None)
+    ctrl.set_limit_disturbances(st)
     pb = ctrl.position_limit.compute_bounds(st, dt)
     vb = ctrl.velocity_limit.compute_bounds(st, dt)
     lb = np.maximum(pb.lower, vb.lower)

@@ -112,21 +112,28 @@ def test_posture_beyond_joint_limits_respects_all_limits_in_plant(robot_name):
     assert worst["dq"] > 0.9
 
 
-def test_disturbance_towards_a_limit_tightens_only_that_side(robot):
-    """A disturbance towards the upper limit lowers the upper bound by as much; one away from it
-    (towards the lower limit here) leaves that side's bound as it was."""
+@pytest.mark.parametrize("kind", ["position", "velocity"])
+def test_a_disturbance_tightens_only_the_side_it_drives_towards(robot, kind):
+    """A disturbance towards a joint's upper limit (position) or its +v limit (velocity) lowers
+    the upper bound by as much and leaves the lower one; the other way the mirror; None restores
+    the plain bounds."""
     state = RobotState(robot)
-    state.update(0.5 * (robot.q_min + robot.q_max), 0.3 * robot.v_max)
-    lim = JointPositionLimit(robot.q_min, robot.q_max, robot.a_max)
+    if kind == "position":
+        state.update(0.5 * (robot.q_min + robot.q_max), 0.3 * robot.v_max)
+        lim, size = JointPositionLimit(robot.q_min, robot.q_max, robot.a_max), 7.0
+    else:
+        state.update(robot.q_home, 0.5 * robot.v_max)
+        lim, size = JointVelocityLimit(robot.v_max), 9.0
     plain = lim.compute_bounds(state, 1e-3)
-    a = np.where(np.arange(robot.n) % 2 == 0, 7.0, -7.0)
+    a = np.where(np.arange(robot.n) % 2 == 0, size, -size)
     lim.set_disturbance(a)
     pushed = lim.compute_bounds(state, 1e-3)
     up = a > 0
-    assert np.allclose(pushed.upper[up], plain.upper[up] - 7.0) and np.array_equal(pushed.lower[up], plain.lower[up])
-    assert np.allclose(pushed.lower[~up], plain.lower[~up] + 7.0) and np.array_equal(pushed.upper[~up], plain.upper[~up])
+    assert np.allclose(pushed.upper[up], plain.upper[up] - size) and np.array_equal(pushed.lower[up], plain.lower[up])
+    assert np.allclose(pushed.lower[~up], plain.lower[~up] + size) and np.array_equal(pushed.upper[~up], plain.upper[~up])
     lim.set_disturbance(None)
-    assert np.array_equal(lim.compute_bounds(state, 1e-3).upper, plain.upper)
+    restored = lim.compute_bounds(state, 1e-3)
+    assert np.array_equal(restored.upper, plain.upper) and np.array_equal(restored.lower, plain.lower)
 
 
 @pytest.mark.parametrize("external_torque", [False, True])
@@ -202,23 +209,6 @@ def test_counting_the_external_torque_changes_nothing_away_from_the_limits():
         assert np.allclose(controller.estimator.external_torque, 3.0, atol=0.3)
         runs.append(np.array(taus))
     assert np.array_equal(runs[0], runs[1])
-
-
-def test_velocity_disturbance_tightens_only_the_side_it_speeds_towards(robot):
-    """A disturbance that speeds a joint up towards +v lowers the velocity limit's upper bound by
-    as much and leaves the lower one; towards -v the mirror; None restores the plain bounds."""
-    state = RobotState(robot)
-    state.update(robot.q_home, 0.5 * robot.v_max)
-    lim = JointVelocityLimit(robot.v_max)
-    plain = lim.compute_bounds(state, 1e-3)
-    a = np.where(np.arange(robot.n) % 2 == 0, 9.0, -9.0)
-    lim.set_disturbance(a)
-    pushed = lim.compute_bounds(state, 1e-3)
-    up = a > 0
-    assert np.allclose(pushed.upper[up], plain.upper[up] - 9.0) and np.array_equal(pushed.lower[up], plain.lower[up])
-    assert np.allclose(pushed.lower[~up], plain.lower[~up] + 9.0) and np.array_equal(pushed.upper[~up], plain.upper[~up])
-    lim.set_disturbance(None)
-    assert np.array_equal(lim.compute_bounds(state, 1e-3).lower, plain.lower)
 
 
 @pytest.mark.parametrize("counted", [False, True])

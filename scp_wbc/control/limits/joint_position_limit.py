@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from scp_wbc.control.limits.limit import Bounds, Limit
+from scp_wbc.control.limits.limit import Bounds, DisturbedLimit
 from scp_wbc.control.state import RobotState
 
 
-class JointPositionLimit(Limit):
+class JointPositionLimit(DisturbedLimit):
     """Keep every joint able to stop before ``[q_min + margin, q_max - margin]``.
 
     With distance ``d = q_max - margin - q`` to the upper limit, velocity ``dq`` and braking
@@ -35,11 +35,7 @@ class JointPositionLimit(Limit):
         self.q_hi = np.asarray(q_max, float) - margin
         self.a_brake = brake_fraction * np.asarray(a_max, float)
         self.a_max = np.asarray(a_max, float)
-        self.disturbance: np.ndarray | None = None
-
-    def set_disturbance(self, accel: np.ndarray | None) -> None:
-        """Joint acceleration (n,) rad/s^2 added to the QP's ``qdd`` this tick; None: none."""
-        self.disturbance = None if accel is None else np.asarray(accel, float)
+        self.disturbance = None
 
     def compute_bounds(self, state: RobotState, dt: float, bias: np.ndarray | None = None) -> Bounds:
         q, dq = state.q, state.dq
@@ -50,9 +46,7 @@ class JointPositionLimit(Limit):
         lower = np.maximum((-np.sqrt(two_ab * np.maximum(d_lo, 0.0)) - dq) / dt, -d_lo / dt**2)
         upper = np.maximum(upper, -self.a_max)
         lower = np.minimum(lower, self.a_max)
-        if self.disturbance is not None:
-            upper = upper - np.maximum(self.disturbance, 0.0)
-            lower = lower - np.minimum(self.disturbance, 0.0)
+        lower, upper = self._brace(lower, upper)
         mid = 0.5 * (upper + lower)
         bad = lower > upper
         upper = np.where(bad, mid, upper)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from scp_wbc.control.limits.limit import Bounds, Limit
+from scp_wbc.control.limits.limit import Bounds, DisturbedLimit
 from scp_wbc.control.state import RobotState
 
 
-class JointVelocityLimit(Limit):
+class JointVelocityLimit(DisturbedLimit):
     """``|dq + dt qdd| <= (1 - margin) v_max``: box bounds on qdd (rad/s^2).
 
     :meth:`set_disturbance` gives the joint acceleration the QP's ``qdd`` does not contain (rad/s^2,
@@ -22,16 +22,8 @@ class JointVelocityLimit(Limit):
 
     def __init__(self, v_max: np.ndarray, margin: float = 0.05) -> None:
         self.v_lim = (1.0 - margin) * np.asarray(v_max, float)
-        self.disturbance: np.ndarray | None = None
-
-    def set_disturbance(self, accel: np.ndarray | None) -> None:
-        """Joint acceleration (n,) rad/s^2 added to the QP's ``qdd`` this tick; None: none."""
-        self.disturbance = None if accel is None else np.asarray(accel, float)
+        self.disturbance = None
 
     def compute_bounds(self, state: RobotState, dt: float, bias: np.ndarray | None = None) -> Bounds:
-        lower = (-self.v_lim - state.dq) / dt
-        upper = (self.v_lim - state.dq) / dt
-        if self.disturbance is not None:
-            upper = upper - np.maximum(self.disturbance, 0.0)
-            lower = lower - np.minimum(self.disturbance, 0.0)
+        lower, upper = self._brace((-self.v_lim - state.dq) / dt, (self.v_lim - state.dq) / dt)
         return Bounds(None, lower, upper)

@@ -43,3 +43,21 @@ class Limit(abc.ABC):
         scale = tol * np.maximum(1.0, np.abs(bounds.upper))
         lo_scale = tol * np.maximum(1.0, np.abs(bounds.lower))
         return np.flatnonzero((v >= bounds.upper - scale) | (v <= bounds.lower + lo_scale))
+
+
+class DisturbedLimit(Limit):
+    """A box limit on qdd that can brace against a joint acceleration the QP's ``qdd`` does not
+    contain (rad/s^2: an external torque, a force feed-forward, through ``M^-1``)."""
+
+    disturbance: np.ndarray | None = None
+
+    def set_disturbance(self, accel: np.ndarray | None) -> None:
+        """Joint acceleration (n,) rad/s^2 added to the QP's ``qdd`` this tick; None: none."""
+        self.disturbance = None if accel is None else np.asarray(accel, float)
+
+    def _brace(self, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Box bounds that hold for ``qdd + disturbance``: the part of the disturbance towards a
+        bound moves that bound by as much; the part away from it is not relied on."""
+        if self.disturbance is None:
+            return lower, upper
+        return lower - np.minimum(self.disturbance, 0.0), upper - np.maximum(self.disturbance, 0.0)
