@@ -62,6 +62,9 @@ def _train(args: argparse.Namespace) -> int:
         if ol:
             print(f"open-loop position error: {ol['pos_err_mm']:.1f} mm (hold-position baseline "
                   f"{ol['hold_err_mm']:.1f} mm, target spread {ol['spread_mm']:.1f} mm, n={ol['n_samples']})")
+            if "swap_images_err_mm" in ol:
+                print(f"  with another sample's images: {ol['swap_images_err_mm']:.1f} mm, with another sample's "
+                      f"proprioception: {ol['swap_proprio_err_mm']:.1f} mm")
         if res.plot:
             print(f"loss curve: {res.plot}")
     return 0

@@ -116,7 +116,13 @@ class AcpLabelConfig:
 
 @dataclass
 class TrainConfig:
-    """Optimisation (paper: AdamW lr 1e-4, wd 1e-6, cosine with warm-up, batch 64) and bookkeeping."""
+    """Optimisation (paper: AdamW lr 1e-4, wd 1e-6, cosine with warm-up, batch 64) and bookkeeping.
+
+    ``proprio_noise``: std of Gaussian noise added, independently per observation step and
+    dimension, to the normalised proprioception (range [-1, 1]) of each training sample; 0 = off.
+    It blurs the motion the two observed poses encode more than where the tool is, so the policy
+    leans more on its cameras. Validation and inference see the proprioception as it is.
+    """
 
     steps: int = 2000
     batch_size: int = 64
@@ -132,6 +138,7 @@ class TrainConfig:
     val_batches: int = 2
     ckpt_every: int = 500
     grad_clip: float = 0.0
+    proprio_noise: float = 0.0  # std of Gaussian noise on the normalised proprioception, per step (training only)
 
     def validate(self, source: str) -> None:
         check_range(source, "train.steps", self.steps, 1, None)
@@ -139,6 +146,7 @@ class TrainConfig:
         check_range(source, "train.lr", self.lr, 0.0, 1.0)
         check_range(source, "train.val_fraction", self.val_fraction, 0.0, 0.9)
         check_range(source, "train.ema_max_decay", self.ema_max_decay, 0.0, 1.0)
+        check_range(source, "train.proprio_noise", self.proprio_noise, 0.0, 1.0)
 
 
 @dataclass

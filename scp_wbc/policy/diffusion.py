@@ -68,10 +68,12 @@ class DiffusionPolicy(nn.Module):
 
     # ------------------------------------------------------------------ encoding
     def encode_obs(self, images: dict[str, torch.Tensor], proprio: torch.Tensor,
-                   crop_offsets: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+                   crop_offsets: dict[str, torch.Tensor] | None = None,
+                   proprio_noise: torch.Tensor | None = None) -> torch.Tensor:
         """Features (B, T_o, obs_dim) from images {cam: (B, T_o, 3, H, W) uint8} and raw proprio (B, T_o, P).
 
         ``crop_offsets`` {cam: (B*T_o, 2)} gives random-crop corners (training); None -> centre crop.
+        ``proprio_noise`` (B, T_o, P) is added to the normalised proprioception (training).
         """
         b, to = proprio.shape[:2]
         feats = []
@@ -81,7 +83,10 @@ class DiffusionPolicy(nn.Module):
             x = random_crop(x, crop, crop_offsets[cam]) if crop_offsets is not None else center_crop(x, crop)
             x = x.float() * (2.0 / 255.0) - 1.0
             feats.append(self.image_encoders[cam](x).reshape(b, to, -1))
-        feats.append(self.proprio_encoder(self.normalizer.normalize("proprio", proprio)))
+        prop = self.normalizer.normalize("proprio", proprio)
+        if proprio_noise is not None:
+            prop = prop + proprio_noise.to(prop.dtype)
+        feats.append(self.proprio_encoder(prop))
         return torch.cat(feats, dim=-1)
 
     def _denoise(self, sample: torch.Tensor, t: torch.Tensor, obs_feat: torch.Tensor) -> torch.Tensor:
@@ -91,7 +96,8 @@ class DiffusionPolicy(nn.Module):
 
     # ------------------------------------------------------------------ training
     def training_randomness(self, batch_size: int, generator: torch.Generator) -> dict[str, Any]:
-        """Noise (B, T_p, A), diffusion steps (B,) and crop corners {cam: (B*T_o, 2)} from ``generator``."""
+        """Noise (B, T_p, A), diffusion steps (B,), crop corners {cam: (B*T_o, 2)} and, with
+        ``train.proprio_noise``, proprioception noise (B, T_o, P) from ``generator``."""
         cfg = self.cfg
         noise = torch.randn(batch_size, cfg.pred_horizon, cfg.action_dim, generator=generator)
         steps = torch.randint(0, cfg.diffusion.train_steps, (batch_size,), generator=generator)
@@ -102,7 +108,11 @@ class DiffusionPolicy(nn.Module):
             r = torch.randint(0, h - ch + 1, (batch_size, cfg.obs_horizon, 1), generator=generator)
             c = torch.randint(0, w - cw + 1, (batch_size, cfg.obs_horizon, 1), generator=generator)
             crops[cam] = torch.cat([r, c], dim=-1)
-        return {"noise": noise, "timesteps": steps, "crops": crops}
+        out = {"noise": noise, "timesteps": steps, "crops": crops}
+        if cfg.train.proprio_noise > 0.0:
+            shape = (batch_size, cfg.obs_horizon, self.shape_meta.proprio_dim)
+            out["proprio_noise"] = cfg.train.proprio_noise * torch.randn(shape, generator=generator)
+        return out
 
     def compute_loss(self, batch: dict, randomness: dict[str, Any]) -> torch.Tensor:
         """Mean squared error between the added noise and the predicted noise (Eq. ddpm-loss)."""
@@ -112,7 +122,9 @@ class DiffusionPolicy(nn.Module):
         t = randomness["timesteps"].to(dev)
         crops = {c: v.reshape(-1, 2).to(dev) for c, v in randomness["crops"].items()}
         images = {c: v.to(dev) for c, v in batch["images"].items()}
-        obs = self.encode_obs(images, batch["proprio"].to(dev), crops)
+        prop_noise = randomness.get("proprio_noise")
+        obs = self.encode_obs(images, batch["proprio"].to(dev), crops,
+                              None if prop_noise is None else prop_noise.to(dev))
         noisy = self.train_scheduler.add_noise(action, noise, t)
         pred = self._denoise(noisy, t, obs)
         target = noise if self.cfg.diffusion.prediction_type == "epsilon" else action

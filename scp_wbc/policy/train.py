@@ -36,6 +36,8 @@ from scp_wbc.policy.ema import EMA
 
 #: Config keys that may change when resuming.
 RESUMABLE_KEYS = ("train.steps", "train.val_every", "train.ckpt_every", "train.val_batches")
+#: Keys a fine-tune (``init_from``) may change besides RESUMABLE_KEYS: optimisation and augmentation only.
+FINE_TUNE_KEYS = RESUMABLE_KEYS + ("train.lr", "train.proprio_noise")
 
 
 @dataclass
@@ -177,8 +179,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
         idx = order[b * local_bs:(b + 1) * local_bs]
         gen = torch.Generator().manual_seed(seed * 1_000_003 + step)
         rand = policy.training_randomness(tc.batch_size, gen)
-        rand = {"noise": rand["noise"][rank::world], "timesteps": rand["timesteps"][rank::world],
-                "crops": {c: v[rank::world] for c, v in rand["crops"].items()}}
+        rand = {k: ({c: x[rank::world] for c, x in v.items()} if isinstance(v, dict) else v[rank::world])
+                for k, v in rand.items()}
         loss = model(ds.get_batch(idx), rand)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -233,7 +235,7 @@ def _init_weights(src: Path, cfg: PolicyConfig, policy: DiffusionPolicy, ema: EM
                   dev: torch.device) -> dict:
     """Load ``src``'s deployed weights into ``policy`` and ``ema``; its provenance for the history."""
     ck = load_checkpoint(src, map_location=dev)
-    _check_config(src, cfg, ck.config, RESUMABLE_KEYS + ("train.lr",), "fine-tune from it")
+    _check_config(src, cfg, ck.config, FINE_TUNE_KEYS, "fine-tune from it")
     if ck.shape_meta.to_dict() != shape_meta.to_dict():
         raise CheckpointError(f"{src}: cannot fine-tune from it: observation / action shapes differ from the data's")
     weights = ck.deployed().state_dict()
@@ -260,6 +262,7 @@ def validation_loss(policy: DiffusionPolicy, ds: SequenceDataset, batch_size: in
     for i in range(0, len(idx), batch_size):
         chunk = idx[i:i + batch_size]
         rand = policy.training_randomness(len(chunk), gen)
+        rand.pop("proprio_noise", None)  # validated on the proprioception the deployed policy sees
         losses.append(float(policy.compute_loss(ds.get_batch(chunk), rand)) * len(chunk))
     policy.train(was)
     return float(sum(losses) / len(idx))
@@ -271,22 +274,34 @@ def open_loop_errors(policy: DiffusionPolicy, ds: SequenceDataset, n_samples: in
 
     ``pos_err_mm``: mean over samples and horizon of |p_pred - p_target|; ``hold_err_mm``: the same for
     the trivial prediction "stay at the last observed position"; ``spread_mm``: mean distance of the
-    targets from their mean (the dataset's spread).
+    targets from their mean (the dataset's spread). What the prediction rests on:
+    ``swap_images_err_mm`` is ``pos_err_mm`` with each sample's images replaced by another sample's
+    (its own proprioception kept), ``swap_proprio_err_mm`` the same with the proprioception replaced
+    (its own images kept); the same initial noise for all three. A policy that ignores its cameras
+    has ``swap_images_err_mm == pos_err_mm``; one that continues its own motion (copycat) has a
+    ``swap_proprio_err_mm`` near the spread.
     """
     was = policy.training
     policy.eval()
     idx = _eval_indices(len(ds), n_samples, seed)
     b = ds.get_batch(idx)
-    gen = torch.Generator().manual_seed(seed + 999)
-    pred = policy.sample_actions(b["images"], b["proprio"], gen).cpu()
-    policy.train(was)
+    other = torch.roll(torch.arange(len(idx)), len(idx) // 2)
+
+    def sample(images: dict[str, torch.Tensor], proprio: torch.Tensor) -> torch.Tensor:
+        gen = torch.Generator().manual_seed(seed + 999)
+        return policy.sample_actions(images, proprio, gen).cpu()[..., :3]
+
     target = b["action"][..., :3]
-    err = (pred[..., :3] - target).norm(dim=-1).mean()
+    err = (sample(b["images"], b["proprio"]) - target).norm(dim=-1).mean()
+    swap_img = (sample({c: v[other] for c, v in b["images"].items()}, b["proprio"]) - target).norm(dim=-1).mean()
+    swap_prop = (sample(b["images"], b["proprio"][other]) - target).norm(dim=-1).mean()
+    policy.train(was)
     obs_idx, _ = ds.sample_indices(idx)
     last = ds.action[obs_idx[:, -1], :3][:, None, :]
     hold = (last - target).norm(dim=-1).mean()
     spread = (target - target.reshape(-1, 3).mean(0)).norm(dim=-1).mean()
     return {"pos_err_mm": float(err) * 1e3, "hold_err_mm": float(hold) * 1e3, "spread_mm": float(spread) * 1e3,
+            "swap_images_err_mm": float(swap_img) * 1e3, "swap_proprio_err_mm": float(swap_prop) * 1e3,
             "n_samples": int(len(idx))}
 
 

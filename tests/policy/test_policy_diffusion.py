@@ -74,3 +74,57 @@ def test_non_finite_detection(tiny_data, tiny_config):
         pol.denoiser.final[-1].bias.fill_(float("nan"))
     with pytest.raises(PolicyOutputError, match="non-finite"):
         pol.predict(hist, seed=0)
+
+
+def test_proprio_noise_perturbs_training_only(tiny_data, tiny_config):
+    from scp_wbc.config import ConfigError
+    from scp_wbc.policy.config import apply_overrides
+    from scp_wbc.policy.train import validation_loss
+
+    with pytest.raises(ConfigError, match="train.proprio_noise"):
+        tiny_config("train.proprio_noise=-0.1")
+    plain, ds = _policy(tiny_data, tiny_config())
+    noisy = DiffusionPolicy(tiny_config("train.proprio_noise=0.5"), ds.shape_meta)
+    noisy.load_state_dict(plain.state_dict())
+    batch = ds.get_batch(torch.arange(8))
+    r0 = plain.training_randomness(8, torch.Generator().manual_seed(0))
+    r1 = noisy.training_randomness(8, torch.Generator().manual_seed(0))
+    assert "proprio_noise" not in r0  # the random stream of a run without it is unchanged
+    assert r1["proprio_noise"].shape == (8, 2, ds.shape_meta.proprio_dim)
+    assert 0.4 < float(r1["proprio_noise"].std()) < 0.6
+    torch.testing.assert_close(r1["noise"], r0["noise"])
+    # the noise reaches the loss; without it in the randomness, the two policies are the same
+    no_noise = {k: v for k, v in r1.items() if k != "proprio_noise"}
+    with torch.no_grad():
+        base = float(plain.compute_loss(batch, r0))
+        assert float(noisy.compute_loss(batch, r1)) != pytest.approx(base, rel=1e-4)
+        assert float(noisy.compute_loss(batch, no_noise)) == pytest.approx(base, rel=1e-6)
+    # validation measures the deployed condition (no noise), and inference never adds it
+    assert validation_loss(noisy, ds, 8, 1, seed=0) == pytest.approx(validation_loss(plain, ds, 8, 1, seed=0), rel=1e-6)
+    a = plain.predict(_history(tiny_data), seed=3)
+    b = noisy.predict(_history(tiny_data), seed=3)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert apply_overrides(tiny_config(), ["train.proprio_noise=0.05"]).train.proprio_noise == 0.05
+
+
+def test_open_loop_errors_tell_what_the_prediction_rests_on(tiny_data, tiny_config):
+    from scp_wbc.policy.train import open_loop_errors
+
+    # average pooling: the tiny images leave a 1x1 feature map, whose spatial softmax is constant
+    cfg = tiny_config("encoder.pooling=avg")
+    pol, ds = _policy(tiny_data, cfg)
+    both = open_loop_errors(pol, ds, n_samples=16, seed=0)
+    assert both["swap_images_err_mm"] != pytest.approx(both["pos_err_mm"], rel=1e-6)
+    assert both["swap_proprio_err_mm"] != pytest.approx(both["pos_err_mm"], rel=1e-6)
+    with torch.no_grad():  # blind the policy: its cameras' features are constant
+        for enc in pol.image_encoders.values():
+            enc.out.weight.zero_()
+    blind = open_loop_errors(pol, ds, n_samples=16, seed=0)
+    assert blind["swap_images_err_mm"] == pytest.approx(blind["pos_err_mm"], rel=1e-6)
+    assert blind["swap_proprio_err_mm"] != pytest.approx(blind["pos_err_mm"], rel=1e-6)
+    pol, _ = _policy(tiny_data, cfg)
+    with torch.no_grad():  # numb it: its proprioception features are constant
+        pol.proprio_encoder.net[-1].weight.zero_()
+    numb = open_loop_errors(pol, ds, n_samples=16, seed=0)
+    assert numb["swap_proprio_err_mm"] == pytest.approx(numb["pos_err_mm"], rel=1e-6)
+    assert numb["swap_images_err_mm"] != pytest.approx(numb["pos_err_mm"], rel=1e-6)

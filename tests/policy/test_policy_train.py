@@ -79,7 +79,11 @@ def test_fine_tune_starts_from_the_deployed_weights_of_another_dataset(tiny_data
     ft2 = train(other.path, cfg, tmp_path / "ft.pt", seed=1, progress=False, init_from=tmp_path / "deploy.pt")
     scratch = train(other.path, cfg, tmp_path / "scratch.pt", seed=1, progress=False)
     assert len(ft2.losses) == 4 and ft2.losses != pytest.approx(scratch.losses, rel=1e-3)
-    # an incompatible source is refused
+    # augmentation may change in a fine-tune (the network is the same); an incompatible source is refused
+    noisy = train(other.path, apply_overrides(cfg, ["train.proprio_noise=0.1"]), tmp_path / "noisy.pt", seed=1,
+                  progress=False, init_from=tmp_path / "deploy.pt")
+    assert load_checkpoint(noisy.checkpoint).config.train.proprio_noise == 0.1
+    assert noisy.losses != pytest.approx(ft2.losses, rel=1e-3)
     with pytest.raises(CheckpointError, match="denoiser.type"):
         train(other.path, apply_overrides(cfg, ["denoiser.type=transformer"]), tmp_path / "bad.pt", seed=1,
               progress=False, init_from=tmp_path / "deploy.pt")
