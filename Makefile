@@ -33,9 +33,11 @@ clean-venv:
 # ---------------------------------------------------------------------------------------------
 # Committed checkpoints and results (heavy; hours on 2 CPU cores). The defaults are the values the
 # committed files were made with: 200 demonstrations and three 5000-step training stages on the
-# whiteboard, 100 demonstrations and 4000 steps on the other two tasks (EPISODES and STEPS, when
-# given, apply to every task); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may
-# list stages ("5000 10000": each later one resumes the previous with its own cosine schedule).
+# whiteboard, then a 5000-step fine-tune of those weights (fresh optimiser, lr 1.5e-4, noise of
+# std 0.05 on the normalised proprioception), 100 demonstrations and 4000 steps on the other two
+# tasks (EPISODES and STEPS, when given, apply to every task, and STEPS drops the whiteboard's
+# fine-tune); the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages
+# ("5000 10000": each later one resumes the previous with its own cosine schedule).
 # The free-form policy sees the front camera beside the wrist one, the other two the side camera
 # (the cpu preset's): the choice that did best in closed loop on each task (results/README.md).
 TASKS    ?= whiteboard freeform windscreen
@@ -61,7 +63,12 @@ checkpoints: $(STAMP)
 	  for s in $${STEPS:-$$(case $$t in whiteboard) echo 5000 10000 15000;; *) echo 4000;; esac)}; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
 	    --override train.ckpt_every=250 --override "encoder.cameras=$$(case $$t in freeform) echo '[wrist, front]';; \
 	    *) echo '[wrist, side]';; esac)" --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
-	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('runs/train/$$t-iiwa14.pt', 'checkpoints/$$t-iiwa14.pt')" && \
+	  src=runs/train/$$t-iiwa14.pt && if [ $$t = whiteboard ] && [ -z "$$STEPS" ]; then \
+	    $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
+	    --override train.lr=1.5e-4 --override train.proprio_noise=0.05 --override train.ckpt_every=250 \
+	    --override "encoder.cameras=[wrist, side]" --threads 1 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
+	    src=runs/train/$$t-iiwa14-ft.pt; fi && \
+	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('$$src', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 
 results: $(STAMP)
