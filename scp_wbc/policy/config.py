@@ -138,7 +138,7 @@ class TrainConfig:
     val_batches: int = 2
     ckpt_every: int = 500
     grad_clip: float = 0.0
-    proprio_noise: float = 0.0  # std of Gaussian noise on the normalised proprioception, per step (training only)
+    proprio_noise: float = 0.0  # see the class docstring
 
     def validate(self, source: str) -> None:
         check_range(source, "train.steps", self.steps, 1, None)

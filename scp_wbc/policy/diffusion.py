@@ -85,7 +85,7 @@ class DiffusionPolicy(nn.Module):
             feats.append(self.image_encoders[cam](x).reshape(b, to, -1))
         prop = self.normalizer.normalize("proprio", proprio)
         if proprio_noise is not None:
-            prop = prop + proprio_noise.to(prop.dtype)
+            prop = prop + proprio_noise.to(prop)
         feats.append(self.proprio_encoder(prop))
         return torch.cat(feats, dim=-1)
 
@@ -95,9 +95,11 @@ class DiffusionPolicy(nn.Module):
         return self.denoiser(sample, t, obs_feat)
 
     # ------------------------------------------------------------------ training
-    def training_randomness(self, batch_size: int, generator: torch.Generator) -> dict[str, Any]:
+    def training_randomness(self, batch_size: int, generator: torch.Generator,
+                            augment_proprio: bool = True) -> dict[str, Any]:
         """Noise (B, T_p, A), diffusion steps (B,), crop corners {cam: (B*T_o, 2)} and, with
-        ``train.proprio_noise``, proprioception noise (B, T_o, P) from ``generator``."""
+        ``train.proprio_noise`` and ``augment_proprio``, proprioception noise (B, T_o, P) from
+        ``generator`` (drawn last, so the other draws do not depend on it)."""
         cfg = self.cfg
         noise = torch.randn(batch_size, cfg.pred_horizon, cfg.action_dim, generator=generator)
         steps = torch.randint(0, cfg.diffusion.train_steps, (batch_size,), generator=generator)
@@ -109,7 +111,7 @@ class DiffusionPolicy(nn.Module):
             c = torch.randint(0, w - cw + 1, (batch_size, cfg.obs_horizon, 1), generator=generator)
             crops[cam] = torch.cat([r, c], dim=-1)
         out = {"noise": noise, "timesteps": steps, "crops": crops}
-        if cfg.train.proprio_noise > 0.0:
+        if augment_proprio and cfg.train.proprio_noise > 0.0:
             shape = (batch_size, cfg.obs_horizon, self.shape_meta.proprio_dim)
             out["proprio_noise"] = cfg.train.proprio_noise * torch.randn(shape, generator=generator)
         return out
@@ -122,9 +124,7 @@ class DiffusionPolicy(nn.Module):
         t = randomness["timesteps"].to(dev)
         crops = {c: v.reshape(-1, 2).to(dev) for c, v in randomness["crops"].items()}
         images = {c: v.to(dev) for c, v in batch["images"].items()}
-        prop_noise = randomness.get("proprio_noise")
-        obs = self.encode_obs(images, batch["proprio"].to(dev), crops,
-                              None if prop_noise is None else prop_noise.to(dev))
+        obs = self.encode_obs(images, batch["proprio"].to(dev), crops, randomness.get("proprio_noise"))
         noisy = self.train_scheduler.add_noise(action, noise, t)
         pred = self._denoise(noisy, t, obs)
         target = noise if self.cfg.diffusion.prediction_type == "epsilon" else action

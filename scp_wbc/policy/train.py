@@ -261,8 +261,8 @@ def validation_loss(policy: DiffusionPolicy, ds: SequenceDataset, batch_size: in
     losses = []
     for i in range(0, len(idx), batch_size):
         chunk = idx[i:i + batch_size]
-        rand = policy.training_randomness(len(chunk), gen)
-        rand.pop("proprio_noise", None)  # validated on the proprioception the deployed policy sees
+        # validated on the proprioception the deployed policy sees, with the same draws for any noise
+        rand = policy.training_randomness(len(chunk), gen, augment_proprio=False)
         losses.append(float(policy.compute_loss(ds.get_batch(chunk), rand)) * len(chunk))
     policy.train(was)
     return float(sum(losses) / len(idx))

@@ -100,7 +100,7 @@ def test_proprio_noise_perturbs_training_only(tiny_data, tiny_config):
         assert float(noisy.compute_loss(batch, r1)) != pytest.approx(base, rel=1e-4)
         assert float(noisy.compute_loss(batch, no_noise)) == pytest.approx(base, rel=1e-6)
     # validation measures the deployed condition (no noise), and inference never adds it
-    assert validation_loss(noisy, ds, 8, 1, seed=0) == pytest.approx(validation_loss(plain, ds, 8, 1, seed=0), rel=1e-6)
+    assert validation_loss(noisy, ds, 4, 2, seed=0) == pytest.approx(validation_loss(plain, ds, 4, 2, seed=0), rel=1e-6)
     a = plain.predict(_history(tiny_data), seed=3)
     b = noisy.predict(_history(tiny_data), seed=3)
     np.testing.assert_array_equal(a.positions, b.positions)
