@@ -7,6 +7,9 @@ what was changed between them (the method, its options, the checkpoint, the cont
 At a fixed latency a trial the change did not touch repeats exactly, so the comparison tells the
 trials it changed from those it left alone, and counts the successes it gained and lost; the
 exact two-sided sign test (McNemar's) on those says whether the difference could be chance.
+Given more than two directories, :func:`success_overlap` tells how the successes of all of them
+fall on the trials they share: how many trials none, one, ... all of them cleaned, and which
+trials each one alone cleaned.
 """
 
 from __future__ import annotations
@@ -198,4 +201,61 @@ def format_comparison(c: Comparison, a: str, b: str) -> str:
         lines.append("  lost:   " + " ".join(f"{g}/{k}" for g, k in c.lost))
     lines.append(f"cells left in all: A {c.cells_left_a}, B {c.cells_left_b}; "
                  f"unsafe events: A {c.unsafe_a}, B {c.unsafe_b}")
+    return "\n".join(lines)
+
+
+@dataclass
+class Overlap:
+    """Successes of several evaluations on the trials all of them hold.
+
+    ``by_count[k]``: trials cleaned by exactly ``k`` of the evaluations (``k = 0 .. n``);
+    ``success[i]`` / ``alone[i]``: trials evaluation ``i`` cleaned / cleaned and no other did;
+    ``per_group[i]``: evaluation ``i``'s successes per group (groups sorted).
+    """
+
+    common: int
+    groups: list[int]
+    by_count: list[int]
+    success: list[int]
+    alone: list[list[tuple[int, int]]]
+    per_group: list[list[int]]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"common": self.common, "groups": self.groups, "by_count": self.by_count,
+                "success": self.success, "alone": [[list(t) for t in a] for a in self.alone],
+                "per_group": self.per_group}
+
+
+def success_overlap(dirs: list[str | Path]) -> Overlap:
+    """How the successes of the evaluations ``dirs`` (at least two) fall on their common trials.
+
+    Every directory must hold the same trials as the first one (as in
+    :func:`compare_evaluations`; raises :class:`CompareError` otherwise).
+    """
+    if len(dirs) < 2:
+        raise CompareError("an overlap needs at least two evaluation directories")
+    for d in dirs[1:]:
+        compare_evaluations(dirs[0], d)  # same trials, or CompareError
+    trials = [load_trials(d) for d in dirs]
+    keys = sorted(set.intersection(*(set(t) for t in trials)))
+    ok = [[bool(t[k].get("success")) for k in keys] for t in trials]
+    n = len(dirs)
+    count = [sum(col) for col in zip(*ok)] if keys else []
+    groups = sorted({g for g, _ in keys})
+    return Overlap(
+        common=len(keys), groups=groups,
+        by_count=[sum(1 for c in count if c == j) for j in range(n + 1)],
+        success=[sum(o) for o in ok],
+        alone=[[k for k, s, c in zip(keys, o, count) if s and c == 1] for o in ok],
+        per_group=[[sum(s for k, s in zip(keys, o) if k[0] == g) for g in groups] for o in ok])
+
+
+def format_overlap(o: Overlap, dirs: list[str]) -> str:
+    """A few lines of text: trials cleaned by 0 .. n of the evaluations, each one's successes."""
+    lines = [f"{o.common} trials in all {len(dirs)}; cleaned by 0 .. {len(dirs)} of them: "
+             + " / ".join(str(c) for c in o.by_count)]
+    w = max(len(d) for d in dirs)
+    for d, s, a, pg in zip(dirs, o.success, o.alone, o.per_group):
+        lines.append(f"  {d:<{w}}  {s:>4} cleaned, {len(a):>3} by it alone; per group "
+                     + " / ".join(str(x) for x in pg))
     return "\n".join(lines)

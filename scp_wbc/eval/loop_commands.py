@@ -133,6 +133,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "controller: and scp: sections (read from the current directory) count as the same task.")
     c.add_argument("a", help="evaluation directory A (the reference)")
     c.add_argument("b", help="evaluation directory B")
+    c.add_argument("more", nargs="*", metavar="C",
+                   help="more evaluation directories of the same trials: each is compared against A, and "
+                        "the successes of all are laid over each other (trials cleaned by none, one, ... all "
+                        "of them; the trials each one alone cleaned)")
     c.add_argument("--json", action="store_true", help="print one JSON object instead")
     c.set_defaults(func=_compare)
 
@@ -335,10 +339,21 @@ def _demo(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------------------------- report
 def _compare(args: argparse.Namespace) -> int:
-    from scp_wbc.eval.compare import compare_evaluations, format_comparison
+    from scp_wbc.eval.compare import compare_evaluations, format_comparison, format_overlap, success_overlap
 
-    c = compare_evaluations(args.a, args.b)
-    print(json.dumps(c.to_dict()) if args.json else format_comparison(c, args.a, args.b))
+    others = [args.b, *args.more]
+    cs = [compare_evaluations(args.a, b) for b in others]
+    if not args.more:
+        print(json.dumps(cs[0].to_dict()) if args.json else format_comparison(cs[0], args.a, args.b))
+        return 0
+    dirs = [args.a, *others]
+    o = success_overlap(dirs)
+    if args.json:
+        print(json.dumps({"comparisons": [c.to_dict() for c in cs], "overlap": o.to_dict()}))
+        return 0
+    print("\n\n".join(format_comparison(c, args.a, b) for c, b in zip(cs, others)))
+    print()
+    print(format_overlap(o, dirs))
     return 0
 
 

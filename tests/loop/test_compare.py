@@ -5,7 +5,8 @@ import json
 import pytest
 
 from scp_wbc.cli import main
-from scp_wbc.eval.compare import CompareError, compare_evaluations, format_comparison, sign_test
+from scp_wbc.eval.compare import (CompareError, compare_evaluations, format_comparison, format_overlap, sign_test,
+                                  success_overlap)
 
 
 def _write(d, spec, records, cut_line=False):
@@ -95,3 +96,31 @@ def test_a_task_file_that_differs_only_in_the_controller_holds_the_same_trials(t
     for d in ("c", "d"):  # another stain count; a task file that cannot be read
         with pytest.raises(CompareError, match="task"):
             compare_evaluations(tmp_path / "a", tmp_path / d)
+
+
+def test_overlap_of_three_evaluations(tmp_path, capsys):
+    # successes on (0,0) (0,1) (1,0) (1,1); (1,2) is missing in c, so it is not common
+    runs = {"a": [True, True, False, False, True], "b": [True, False, True, False, True],
+            "c": [True, False, False, False]}
+    keys = [(0, 0), (0, 1), (1, 0), (1, 1), (1, 2)]
+    for name, ok in runs.items():
+        _write(tmp_path / name, dict(SPEC, method=name), [_rec(g, k, s) for (g, k), s in zip(keys, ok)])
+    dirs = [str(tmp_path / n) for n in runs]
+    o = success_overlap(dirs)
+    assert o.common == 4 and o.groups == [0, 1]
+    assert o.by_count == [1, 2, 0, 1]  # (1,1) by none; (0,1) and (1,0) by one; (0,0) by all three
+    assert o.success == [2, 2, 1]
+    assert o.alone == [[(0, 1)], [(1, 0)], []]
+    assert o.per_group == [[2, 0], [1, 1], [1, 0]]
+    assert "cleaned by 0 .. 3 of them: 1 / 2 / 0 / 1" in format_overlap(o, dirs)
+    assert main(["compare", *dirs]) == 0
+    out = capsys.readouterr().out
+    assert out.count("A = ") == 2 and "1 / 2 / 0 / 1" in out
+    assert main(["compare", *dirs, "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert len(js["comparisons"]) == 2 and js["overlap"]["alone"] == [[[0, 1]], [[1, 0]], []]
+    _write(tmp_path / "d", dict(SPEC, seed=3), [_rec(0, 0, True)])  # other trials: refused
+    with pytest.raises(CompareError, match="seed"):
+        success_overlap([*dirs, str(tmp_path / "d")])
+    with pytest.raises(CompareError, match="at least two"):
+        success_overlap(dirs[:1])
