@@ -141,6 +141,17 @@ def _numerics_label(rec: dict[str, Any]) -> str:
             f"numpy AVX-512 {'on' if n.get('numpy_avx512f') else 'off'}")
 
 
+def _same_trials_specs(a: str | Path, b: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The two directories' ``spec.json``; :class:`CompareError` unless they hold the same trials."""
+    spec_a, spec_b = _spec(a), _spec(b)
+    other = [k for k in SAME_TRIALS_KEYS if spec_a.get(k) != spec_b.get(k)
+             and not (k == "task" and same_trials_task(spec_a["task"], spec_b["task"]))]
+    if other:
+        raise CompareError(f"{a} and {b} do not hold the same trials: they differ in "
+                           + ", ".join(f"{k} ({spec_a.get(k)!r} vs {spec_b.get(k)!r})" for k in other))
+    return spec_a, spec_b
+
+
 def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
     """Compare evaluation directory ``b`` against ``a`` on the trials both hold.
 
@@ -149,12 +160,7 @@ def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
     trial K of group G is not the same trial). Two task files that differ only in how the task is
     executed (:func:`same_trials_task`) hold the same trials; ``differences`` then lists ``task``.
     """
-    spec_a, spec_b = _spec(a), _spec(b)
-    other = [k for k in SAME_TRIALS_KEYS if spec_a.get(k) != spec_b.get(k)
-             and not (k == "task" and same_trials_task(spec_a["task"], spec_b["task"]))]
-    if other:
-        raise CompareError(f"{a} and {b} do not hold the same trials: they differ in "
-                           + ", ".join(f"{k} ({spec_a.get(k)!r} vs {spec_b.get(k)!r})" for k in other))
+    spec_a, spec_b = _same_trials_specs(a, b)
     differences = {k: (spec_a.get(k), spec_b.get(k)) for k in sorted(set(spec_a) | set(spec_b))
                    if (k not in SAME_TRIALS_KEYS + ("groups", "trials", "workers") or k == "task")
                    and spec_a.get(k) != spec_b.get(k)}
@@ -235,7 +241,7 @@ def success_overlap(dirs: list[str | Path]) -> Overlap:
     if len(dirs) < 2:
         raise CompareError("an overlap needs at least two evaluation directories")
     for d in dirs[1:]:
-        compare_evaluations(dirs[0], d)  # same trials, or CompareError
+        _same_trials_specs(dirs[0], d)
     trials = [load_trials(d) for d in dirs]
     keys = sorted(set.intersection(*(set(t) for t in trials)))
     ok = [[bool(t[k].get("success")) for k in keys] for t in trials]
