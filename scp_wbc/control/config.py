@@ -66,12 +66,18 @@ class FrameTaskConfig:
 
 @dataclass
 class NormalAlignmentConfig:
-    """Tool z axis aligned with -n (:class:`~scp_wbc.control.tasks.NormalAlignmentTask`)."""
+    """Tool z axis aligned with -n (:class:`~scp_wbc.control.tasks.NormalAlignmentTask`).
+
+    ``follow_reference``: the target turns at the reference's angular velocity (and acceleration),
+    so that the damping does not brake a tool that tilts with a curved surface; off, the target is
+    taken as still, as every evaluation before the key was run.
+    """
 
     active: bool = True
     weight: float = 1.0
     kp: float = 2500.0
     kd: float | None = None
+    follow_reference: bool = True
 
     def validate(self, source: str) -> None:
         _check_gains(source, "controller.normal_alignment", self, ("weight", "kp", "kd"))

@@ -261,6 +261,10 @@ class WholeBodyController:
         if in_contact and c.normal_alignment.active:
             at = self.alignment_task
             at.set_surface_rotation(R_s)
+            if c.normal_alignment.follow_reference:
+                at.set_reference_rates(ft.twist_ref[3:], ft.accel_ref[3:])
+            else:
+                at.set_reference_rates()
             A, b = at.compute_qp_objective(state)
             rows_A.append(A)
             rows_b.append(b)

@@ -19,6 +19,8 @@ LEARNED = ("scp", "dp", "mdp", "acp")
 #: policy takes on two cores, fixed so that the machine's speed and load do not change the demo's episode.
 DEMO_LATENCY = 0.05
 METHOD_CHOICES = ("scp", "dp", "mdp", "acp", "expert")
+#: scp_wbc.eval.runner.CONTACT_FRAMES, spelled out so that the CLI starts without importing the runner
+CONTACT_FRAMES = ("tool", "reference")
 
 
 def _float(text: str) -> float:
@@ -51,6 +53,18 @@ def _add_method_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method-option", action="append", default=[], metavar="KEY=VALUE", dest="method_option",
                    help="override a field of the method's config, e.g. free_distance=[0.03,0.06] "
                         "(scp only; see scp_wbc.methods.scp.SCPConfig; repeatable)")
+
+
+def _add_loop_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("controller")
+    g.add_argument("--contact-frame", choices=CONTACT_FRAMES, default=None,
+                   help="where the controller's contact frame is taken: 'tool' (default; the commanded surface "
+                        "point nearest the tool over the last second) or 'reference' (under the reference, as "
+                        "every evaluation before this option ran; scp_wbc.eval.runner.LoopConfig)")
+    g.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
+                   dest="controller_option",
+                   help="override a key of the task's controller block, e.g. normal_alignment.kp=1000 "
+                        "(scp_wbc.control.config.ControllerConfig; repeatable)")
 
 
 def _disturbances(args: argparse.Namespace) -> dict[str, Any]:
@@ -91,12 +105,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.add_argument("--from-eval", default=None, metavar="DIR",
                    help="re-run one trial of the evaluation in DIR (with --trial G K): its task, robot, method, "
-                        "checkpoint, seed, latency, budget, disturbances and method options from DIR/spec.json "
-                        "(--method-option adds to them)")
+                        "checkpoint, seed, latency, budget, disturbances, method, controller options and contact "
+                        "frame from DIR/spec.json (--method-option and --controller-option add to them, "
+                        "--contact-frame replaces it)")
     p.add_argument("--trial", type=int, nargs=2, default=None, metavar=("G", "K"),
                    help="with --from-eval: group G, trial K (the stain layout and episode seed of that trial)")
     _add_method_options(p)
     _add_world_options(p)
+    _add_loop_options(p)
     p.set_defaults(func=_run)
 
     d = sub.add_parser(
@@ -184,7 +200,8 @@ def _run_dir(out: str | None, stem: str) -> Path:
 def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: str | None, seed: int,
           time_budget: float | None, latency: Any, out: Path, viz: bool, replay: bool, ee_frame: str | None,
           disturbances: dict[str, Any], method_options: list[str] | None = None, layout: Any = None,
-          extra_meta: dict[str, Any] | None = None) -> tuple[dict[str, Any], Any, Any]:
+          extra_meta: dict[str, Any] | None = None, contact_frame: str = "tool",
+          controller_options: list[str] | None = None) -> tuple[dict[str, Any], Any, Any]:
     from scp_wbc import __version__, numerics
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.episode import load_setup, run_trial
@@ -199,7 +216,8 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     if viz or replay:
         viewer = LoopViewer(live=viz, replay=(out / "replay.html") if replay else None,
                             on_url=lambda url: print(f"live view: {url}", flush=True))
-    loop = LoopConfig(time_budget=time_budget, latency=latency)
+    loop = LoopConfig(time_budget=time_budget, latency=latency, contact_frame=contact_frame,
+                      controller_options=list(controller_options or []))
     try:
         log, res = run_trial(setup, seed=seed, layout=layout, loop=loop, disturbances=Disturbances(**disturbances),
                              viewer=viewer, extra_meta=extra_meta)
@@ -211,6 +229,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     summary = aggregate([[m]])
     config = {"checkpoint": str(setup.checkpoint) if setup.checkpoint else None, "time_budget": res.time_budget,
               "latency": latency, "disturbances": disturbances, "method_options": list(method_options or []),
+              "contact_frame": contact_frame, "controller_options": list(controller_options or []),
               "runner": "closed_loop", "rtf": res.rtf,
               "ended": res.ended, "timing": res.timing, "numerics": numerics.report()}
     rec = results_record(task, robot, method, summary, seed, config)
@@ -248,7 +267,8 @@ def _run(args: argparse.Namespace) -> int:
         rec, m, res = _play(args.task, args.robot, args.method, checkpoint=args.checkpoint, demos=args.demos,
                             seed=args.seed, time_budget=args.time_budget, latency=args.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=args.ee_frame,
-                            disturbances=_disturbances(args), method_options=args.method_option)
+                            disturbances=_disturbances(args), method_options=args.method_option,
+                            contact_frame=args.contact_frame or "tool", controller_options=args.controller_option)
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
@@ -286,22 +306,27 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         return 2
     spec = rp.spec
     added = list(args.method_option)
+    contact_frame = args.contact_frame or spec.contact_frame
+    controller_options = list(spec.controller_options) + list(args.controller_option)
+    changed = (added + ([f"--contact-frame {contact_frame}"] if contact_frame != spec.contact_frame else [])
+               + [f"--controller-option {o}" for o in args.controller_option])
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
     print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
           f"episode seed {rp.seed}, latency {spec.latency}"
-          f"{', with ' + ' '.join(added) if added else ''})", flush=True)
+          f"{', with ' + ' '.join(changed) if changed else ''})", flush=True)
     try:
         rec, m, res = _play(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
                             seed=rp.seed, time_budget=spec.time_budget, latency=spec.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=spec.ee_frame,
                             disturbances=dict(spec.disturbances), method_options=list(spec.method_options) + added,
-                            layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)})
+                            layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)},
+                            contact_frame=contact_frame, controller_options=controller_options)
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
     _print_metrics(rec, m, res, out, not args.no_replay)
-    if rp.record is not None and added:
-        print(f"the evaluation's record of this trial (without {' '.join(added)}): success "
+    if rp.record is not None and changed:
+        print(f"the evaluation's record of this trial (without {' '.join(changed)}): success "
               f"{bool(rp.record.get('success'))}, {rp.record.get('cells_left')} cells left, ended at "
               f"{rp.record.get('sim_time')} s")
     elif rp.record is not None:
@@ -382,12 +407,14 @@ def _extend_eval(sub: argparse._SubParsersAction) -> None:
                    help="run the expert under the closed-loop runner too (learned methods always are)")
     _add_method_options(p)
     _add_world_options(p)
+    _add_loop_options(p)
     original = p.get_default("func")
     p.epilog = ("Methods: expert (scripted operator), scp, dp, mdp, acp (the learned policy under the "
                 "closed-loop runner; see scp-wbc run).")
 
     def _eval(args: argparse.Namespace) -> int:
-        if args.method in LEARNED or args.closed_loop or _disturbances(args) or args.method_option:
+        if (args.method in LEARNED or args.closed_loop or _disturbances(args) or args.method_option
+                or args.contact_frame is not None or args.controller_option):
             return _eval_closed_loop(args)
         return original(args)
 
@@ -406,7 +433,8 @@ def _eval_closed_loop(args: argparse.Namespace) -> int:
                     seed=args.seed, checkpoint=args.checkpoint, demos=args.demos, ee_frame=args.ee_frame,
                     time_budget=args.time_budget, latency=args.latency, workers=args.workers,
                     save_all_logs=bool(args.save_logs), disturbances=_disturbances(args),
-                    method_options=list(args.method_option))
+                    method_options=list(args.method_option), contact_frame=args.contact_frame or "tool",
+                    controller_options=list(args.controller_option))
     from scp_wbc.eval.episode import MissingCheckpointError
 
     try:

@@ -40,6 +40,13 @@ class EvalSpec:
     save_all_logs: bool = False
     disturbances: dict[str, Any] = field(default_factory=dict)
     method_options: list[str] = field(default_factory=list)  # KEY=VALUE of the method's config
+    contact_frame: str = "tool"  # LoopConfig.contact_frame; "reference" in specs written before the key
+    controller_options: list[str] = field(default_factory=list)  # KEY=VALUE of the controller block
+
+
+#: what a spec.json written before a key ran with (how it replays and resumes)
+LEGACY_SPEC = {"method_options": [], "contact_frame": "reference",
+               "controller_options": ["normal_alignment.follow_reference=false"]}
 
 
 _WORKER: dict[str, Any] = {}
@@ -97,7 +104,8 @@ def load_spec(out: str | Path) -> EvalSpec:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no evaluation spec (is {out} an evaluation directory?)")
     data = json.loads(path.read_text())
-    data.setdefault("method_options", [])
+    for key, value in LEGACY_SPEC.items():  # written before the key existed: run as it ran
+        data.setdefault(key, value)
     known = set(EvalSpec.__dataclass_fields__)
     bad = sorted(set(data) - known)
     if bad:
@@ -139,7 +147,8 @@ def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
 
         _WORKER["layouts"] = [group_layout(setup.task, spec.seed, i) for i in range(spec.groups)]
     layout = _WORKER["layouts"][g]
-    loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
+    loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency, contact_frame=spec.contact_frame,
+                      controller_options=list(spec.controller_options))
     dist = Disturbances(**spec.disturbances)
     log, res = run_trial(setup, seed=trial_seed(spec.seed, g, k), layout=layout, loop=loop, disturbances=dist,
                          extra_meta={"group": g, "trial": k})
@@ -183,6 +192,13 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
         raise ValueError(f"unknown method {spec.method!r}; known: {', '.join(METHODS)}")
     if spec.method in LEARNED:
         resolve_checkpoint(spec.task, spec.robot, spec.checkpoint)  # fail before creating anything
+    if spec.controller_options:  # a bad key fails here, not in every worker
+        from scp_wbc.config import apply_overrides
+        from scp_wbc.expert.episode import controller_config_for
+        from scp_wbc.sim.task import load_task
+
+        apply_overrides(controller_config_for(load_task(spec.task)), list(spec.controller_options),
+                        "--controller-option")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
@@ -190,15 +206,17 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     spec_json = json.loads(json.dumps(asdict(spec), default=float))  # as it reads back from disk
     if spec_path.is_file():
         old = json.loads(spec_path.read_text())
-        old.setdefault("method_options", [])  # written before the key existed
+        for key, value in LEGACY_SPEC.items():  # written before the key existed
+            old.setdefault(key, value)
         keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "latency", "disturbances",
-                "method_options")
+                "method_options", "contact_frame", "controller_options")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
         if not same:
             raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
                              f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
                              f"latency {old.get('latency')}, disturbances {old.get('disturbances')}, "
-                             f"method options {old.get('method_options')}); "
+                             f"method options {old.get('method_options')}, contact frame "
+                             f"{old.get('contact_frame')}, controller options {old.get('controller_options')}); "
                              "use another --out")
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"
@@ -245,7 +263,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     rtf = [r.get("rtf") for r in done.values() if r.get("rtf")]
     config = {"groups": spec.groups, "trials_per_group": spec.trials, "checkpoint": spec.checkpoint,
               "time_budget": spec.time_budget, "latency": spec.latency, "disturbances": spec.disturbances,
-              "method_options": list(spec.method_options), "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
+              "method_options": list(spec.method_options), "contact_frame": spec.contact_frame,
+              "controller_options": list(spec.controller_options), "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
     rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))
     return rec

@@ -83,6 +83,16 @@ class LoopConfig:
     ``guard_impedance``: in impedance mode, keep the joint accelerations implied by the
     impedance torque inside the controller's position-viability and velocity bounds
     (:func:`guard_joint_limits`), as the QP does for the other methods.
+    ``contact_frame``: where the controller's contact frame (surface point and normal) is taken.
+    ``"reference"``: the method's, under the reference. ``"tool"``: of the contact frames the
+    method commanded over the last ``contact_lookback`` s (the path the reference has traced), the
+    one whose surface point is nearest the tool (:class:`ContactFrameTracker`). While the tool
+    tracks its reference the two agree; when it lags behind on a curved surface (a joint at its
+    velocity limit, friction), the force is regulated and the approach bounded along the normal
+    under the tool, not along the normal a few cm ahead of it.
+    ``controller_options``: ``KEY=VALUE`` overrides of the task's controller block
+    (:class:`~scp_wbc.control.config.ControllerConfig`, e.g. ``normal_alignment.kp=1000``),
+    applied after the method's own changes.
     """
 
     dt: float = 1e-3
@@ -101,6 +111,9 @@ class LoopConfig:
     stain_every: int = 2
     contact_cmd_distance: float = 0.005
     guard_impedance: bool = True
+    contact_frame: str = "tool"
+    contact_lookback: float = 1.0
+    controller_options: list[str] = field(default_factory=list)
 
     def validate(self) -> None:
         if not (0 < self.dt <= 0.01):
@@ -112,6 +125,55 @@ class LoopConfig:
                               f"got {self.lead_steps}")
         if self.latency != "measured" and not (isinstance(self.latency, (int, float)) and self.latency >= 0):
             raise RunnerError(f"loop.latency: expected 'measured' or seconds >= 0, got {self.latency!r}")
+        if self.contact_frame not in CONTACT_FRAMES:
+            raise RunnerError(f"loop.contact_frame: expected one of {list(CONTACT_FRAMES)}, got {self.contact_frame!r}")
+        if not self.contact_lookback >= 0.0:
+            raise RunnerError(f"loop.contact_lookback: expected >= 0 s, got {self.contact_lookback}")
+
+
+#: where the controller's contact frame is taken (:attr:`LoopConfig.contact_frame`)
+CONTACT_FRAMES = ("tool", "reference")
+
+
+class ContactFrameTracker:
+    """The commanded contact frame nearest the tool, among those of the last ``capacity`` stored.
+
+    :meth:`update` takes the method's contact point and normal of this tick (world, m; unit normal,
+    free side), stores every ``stride``-th one in a ring buffer and returns, of the stored ones and
+    this tick's, the pair whose point is nearest (Euclidean) the tool point. The points a method
+    commands lie on its surface (model) under the reference, so the nearest one is the surface under
+    a tool that lags its reference along the path (at 1 kHz and ``stride`` 10 the stored points lie
+    1.5 mm apart at 0.15 m/s).
+    """
+
+    def __init__(self, capacity: int, stride: int = 10) -> None:
+        self.capacity = max(1, int(capacity))
+        self.stride = max(1, int(stride))
+        self._points = np.zeros((self.capacity, 3))
+        self._normals = np.zeros((self.capacity, 3))
+        self.reset()
+
+    def reset(self) -> None:
+        self._n = 0
+        self._head = 0
+        self._calls = 0
+
+    def update(self, point: np.ndarray, normal: np.ndarray, tool_point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Store ``(point, normal)`` (every ``stride``-th call) and return (point (3,), normal (3,))
+        nearest ``tool_point`` (3,): this call's own pair unless a stored one is nearer."""
+        if self._calls % self.stride == 0:
+            self._points[self._head] = point
+            self._normals[self._head] = normal
+            self._head = (self._head + 1) % self.capacity
+            self._n = min(self._n + 1, self.capacity)
+        self._calls += 1
+        d = self._points[:self._n] - tool_point
+        d2 = (d * d).sum(axis=1)
+        i = int(d2.argmin())
+        e = np.asarray(point, float) - tool_point
+        if float(e @ e) <= float(d2[i]):
+            return np.array(point, float), np.array(normal, float)
+        return self._points[i].copy(), self._normals[i].copy()
 
 
 class StageTimer:
@@ -336,6 +398,10 @@ class ClosedLoop:
         self.plant = Plant(self.robot, self.world_task, dt=self.loop.dt, torque_noise_std=self.dist.torque_noise_std,
                            seed=seed, render_size=size)
         cfg = _merge(controller_config_for(self.task), self.method.controller_overrides())
+        if self.loop.controller_options:
+            from scp_wbc.config import apply_overrides
+
+            cfg = apply_overrides(cfg, list(self.loop.controller_options), "--controller-option")
         self.controller = WholeBodyController(self.robot, cfg, dt=self.loop.dt)
         self.controller_config = cfg
 
@@ -419,6 +485,8 @@ class ClosedLoop:
         ended = "budget"
         cmd: Command = method.reference(0.0)
         contact = plant.contact()
+        frames = ContactFrameTracker(int(round(loop.contact_lookback / (10 * dt))) + 1, stride=10)
+        T_tool = plant.tool_pose()
         perf = time.perf_counter
         wall0 = perf()  # the real-time factor counts the loop only (not building the world)
         for k in range(n_ticks):
@@ -440,6 +508,9 @@ class ClosedLoop:
                 pending = None
             # -- reference --------------------------------------------------------------------
             cmd = method.reference(t)
+            if loop.contact_frame == "tool" and cmd.contact_normal is not None and cmd.contact_point is not None:
+                cmd.contact_point, cmd.contact_normal = frames.update(cmd.contact_point, cmd.contact_normal,
+                                                                     T_tool[:3, 3])
             self.last_command = cmd
             impedance = cmd.mode == "impedance"
             ref = Reference(pose=cmd.virtual_target if impedance and cmd.virtual_target is not None else cmd.pose,

@@ -24,6 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--keep-failed", action="store_true", help="also store episodes that did not clean the surface")
     p.add_argument("--time-budget", type=float, default=None, help="episode time budget s (default: the task's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
+                   dest="controller_option",
+                   help="override a key of the task's controller block, e.g. "
+                        "normal_alignment.follow_reference=false (as the committed datasets were recorded; "
+                        "stored in the dataset's attributes; repeatable)")
     p.set_defaults(func=_demos)
 
 
@@ -37,6 +42,10 @@ def _demos(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise DemosError(f"--episodes must be >= 1 (got {args.episodes}); nothing to record")
     task = load_task(args.task)
+    if args.controller_option:
+        from scp_wbc.config import apply_overrides
+
+        task.controller = apply_overrides(task.controller, list(args.controller_option), "--controller-option")
     robot = load_robot(args.robot, ee_frame=args.ee_frame)
     bar = None
     if not args.no_progress:
@@ -52,7 +61,7 @@ def _demos(args: argparse.Namespace) -> int:
     cfg = EpisodeConfig(time_budget=args.time_budget)
     try:
         rep = generate_demos(task, robot, args.episodes, args.seed, args.out, keep_failed=args.keep_failed,
-                             episode_config=cfg, progress=progress)
+                             episode_config=cfg, progress=progress, controller_options=args.controller_option)
     finally:
         if bar is not None:
             bar.close()

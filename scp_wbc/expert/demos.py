@@ -42,19 +42,23 @@ class DemosReport:
     seconds: float
 
 
-def dataset_attrs(task: Any, robot: Any, seed: int) -> dict[str, Any]:
-    """Root attributes of a demonstration dataset (compared when a dataset is resumed)."""
+def dataset_attrs(task: Any, robot: Any, seed: int, controller_options: list[str] | None = None) -> dict[str, Any]:
+    """Root attributes of a demonstration dataset (compared when a dataset is resumed).
+    ``controller_options``: the ``KEY=VALUE`` changes already applied to ``task.controller``
+    (a dataset recorded before the key has none stored, and is not checked for it)."""
     return {"task": task.name, "robot": robot.name, "camera_names": list(task.cameras.names),
             "image_size": list(task.cameras.size), "camera_fovy_deg": float(task.cameras.fovy_deg),
             "camera_framing": float(task.cameras.framing), "low_dim_hz": float(task.episode.record_hz),
-            "image_hz": float(task.episode.policy_hz), "seed": int(seed), "generator": "scripted-operator"}
+            "image_hz": float(task.episode.policy_hz), "seed": int(seed), "generator": "scripted-operator",
+            "controller_options": list(controller_options or [])}
 
 
 def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | Path, *,
                    keep_failed: bool = False, max_attempts: int | None = None,
                    episode_config: EpisodeConfig | None = None, operator_config: OperatorConfig | None = None,
                    progress: Callable[[int, int], None] | None = None,
-                   on_episode: Callable[[dict[str, Any]], None] | None = None) -> DemosReport:
+                   on_episode: Callable[[dict[str, Any]], None] | None = None,
+                   controller_options: list[str] | None = None) -> DemosReport:
     """Write ``episodes`` scripted demonstrations of ``task`` with ``robot`` to the buffer at ``out``.
 
     Args:
@@ -67,6 +71,8 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
         episode_config: runner settings (images are always on).
         progress: called with (episodes in the dataset, target) after each write.
         on_episode: called with each episode's metadata.
+        controller_options: the ``KEY=VALUE`` changes applied to ``task.controller`` (recorded in
+            the dataset's attributes; the caller applies them).
 
     Raises:
         DemosError: ``episodes < 1``; SchemaMismatchError: ``out`` holds another schema or attrs.
@@ -79,7 +85,7 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
     cfg = episode_config or EpisodeConfig()
     cfg.images = True
     schema = demos_schema(robot.n, list(task.cameras.names), tuple(task.cameras.size))
-    rb = ReplayBuffer.open_or_create(out, dataset_attrs(task, robot, seed), schema)
+    rb = ReplayBuffer.open_or_create(out, dataset_attrs(task, robot, seed, controller_options), schema)
     have = rb.n_episodes
     metas = rb.attrs["episodes"]
     attempt = (max(int(m.get("attempt", -1)) for m in metas) + 1) if metas else 0

@@ -112,6 +112,59 @@ def test_normal_alignment_drift_is_exact(robot, seed):
     assert np.max(np.abs(edd_model - edd_fd)) < 1e-4
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_normal_alignment_rows_model_a_turning_target(robot, seed):
+    """With the target frame turning at (w_r, alpha_r), A qdd - b is the FD e_ddot of the error
+    measured against the turning frame (gains zero, so the rows hold the acceleration model only)."""
+    rng = np.random.default_rng(50 + seed)
+    state = RobotState(robot)
+    q, dq = _configuration(robot, seed)
+    qdd = rng.uniform(-2, 2, robot.n)
+    w_r, alpha_r = rng.uniform(-1.5, 1.5, 3), rng.uniform(-3, 3, 3)
+    state.update(q, dq)
+    R0 = surface_rotation(-state.R[:, 2] + rng.uniform(-0.2, 0.2, 3), state.R[:, 0])
+    task = NormalAlignmentTask(weight=2.0, kp=0.0, kd=0.0)
+    task.set_surface_rotation(R0)
+    task.set_reference_rates(w_r, alpha_r)
+    A, b = task.compute_qp_objective(state)
+    edd_model = (A @ qdd - b) / np.sqrt(task.weight)
+    h = 1e-4
+    vals = []
+    for t in (-h, 0.0, h):
+        task.set_surface_rotation(pin.exp3(w_r * t + 0.5 * alpha_r * t * t) @ R0)
+        state.update(pin.integrate(state.model, q, dq * t + 0.5 * qdd * t * t), dq + qdd * t)
+        vals.append(task.compute_error(state))
+    edd_fd = (vals[0] - 2 * vals[1] + vals[2]) / h**2
+    assert np.max(np.abs(edd_model - edd_fd)) < 1e-4
+    # the still-target model misses the turning frame's terms
+    still = NormalAlignmentTask(weight=2.0, kp=0.0, kd=0.0)
+    still.set_surface_rotation(R0)
+    state.update(q, dq)
+    A0, b0 = still.compute_qp_objective(state)
+    assert np.max(np.abs((A0 @ qdd - b0) / np.sqrt(2.0) - edd_fd)) > 1e-2
+
+
+def test_normal_alignment_damps_the_rate_relative_to_the_reference(robot):
+    """A tool aligned with the normal and turning with the reference has nothing to correct; with a
+    still target the same tool is braked by kd times its tilt rate."""
+    state = RobotState(robot)
+    q, dq = _configuration(robot, 4)
+    state.update(q, dq)
+    w = state.twist[3:]
+    task = NormalAlignmentTask(weight=1.0, kp=2500.0)
+    task.set_surface_rotation(surface_rotation(-state.R[:, 2], state.R[:, 0]))
+    # the joint acceleration that keeps the tool's angular velocity on the reference's (alpha_r = 0)
+    qdd = np.linalg.lstsq(state.J[3:], -state.dJdq[3:], rcond=None)[0]
+    task.set_reference_rates(w, np.zeros(3))
+    A, b = task.compute_qp_objective(state)
+    assert np.max(np.abs(A @ qdd - b)) < 1e-9
+    task.set_reference_rates()
+    A, b = task.compute_qp_objective(state)
+    tilt_rate = np.linalg.norm(w - (w @ state.R[:, 2]) * state.R[:, 2])
+    # (plus the centripetal term P (w x (w x a)), small beside kd |w|)
+    assert np.linalg.norm(A @ qdd - b) == pytest.approx(task.kd * tilt_rate, rel=1e-3)
+
+
 def test_frame_task_rows_model_tool_acceleration(robot):
     """J qdd + dJ dq (the frame task's acceleration model) equals the FD derivative of the tool twist."""
     state = RobotState(robot)

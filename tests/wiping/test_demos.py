@@ -169,3 +169,18 @@ def test_eval_cli_writes_results(small_task_file, tmp_path):
     assert r["success_mean"] == 1.0 and r["awt"] >= 1.0 and r["unsafe_events"] == 0
     assert 0.0 < r["sae_pos_mm"] < 15.0 and r["sae_ori_deg"] < 10.0
     assert cli_main(["eval", "--task", str(small_task_file), "--method", "nope", "--out", str(out)]) == 2
+
+
+def test_controller_options_are_applied_and_recorded(small_task_file, tmp_path, capsys):
+    out = tmp_path / "opt.zarr"
+    assert cli_main(["demos", "--task", str(small_task_file), "--episodes", "1", "--out", str(out), "--no-progress",
+                     "--controller-option", "normal_alignment.kpp=1"]) == 2
+    assert "normal_alignment.kpp" in capsys.readouterr().err and not out.exists()
+    opt = "normal_alignment.follow_reference=false"
+    assert cli_main(["demos", "--task", str(small_task_file), "--episodes", "1", "--out", str(out), "--no-progress",
+                     "--controller-option", opt]) == 0
+    assert ReplayBuffer.open(out, "r").attrs["controller_options"] == [opt]
+    # the same dataset without the option is another dataset: not resumed into
+    assert cli_main(["demos", "--task", str(small_task_file), "--episodes", "2", "--out", str(out),
+                     "--no-progress"]) != 0
+    assert ReplayBuffer.open(out, "r").n_episodes == 1
