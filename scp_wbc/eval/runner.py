@@ -14,7 +14,7 @@ the controller without a reference); the intents whose time has passed at the ta
 skipped.
 
 Every stage's wall time is logged (policy, mapping, dmp fit, controller, plant, stains,
-render, viz) in the run record's ``timing``.
+render, viz, contact_frame) in the run record's ``timing``.
 """
 
 from __future__ import annotations
@@ -509,8 +509,10 @@ class ClosedLoop:
             # -- reference --------------------------------------------------------------------
             cmd = method.reference(t)
             if loop.contact_frame == "tool" and cmd.contact_normal is not None and cmd.contact_point is not None:
+                f0 = perf()
                 cmd.contact_point, cmd.contact_normal = frames.update(cmd.contact_point, cmd.contact_normal,
                                                                      T_tool[:3, 3])
+                timer.add("contact_frame", perf() - f0)
             self.last_command = cmd
             impedance = cmd.mode == "impedance"
             ref = Reference(pose=cmd.virtual_target if impedance and cmd.virtual_target is not None else cmd.pose,
