@@ -53,6 +53,13 @@ def test_the_make_recipe_overrides_apply_to_every_task():
         assert plan[t]["episodes"] == 7 and plan[t]["stages"] == [30, 60]
 
 
+def test_the_make_recipe_records_demonstrations_with_the_committed_controller():
+    """The committed datasets were recorded with the alignment target taken as still."""
+    demos = [line for line in _recipe() if line.startswith("demos ")]
+    assert len(demos) == len(TASKS)
+    assert all("--controller-option normal_alignment.follow_reference=false" in line for line in demos)
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_committed_checkpoint_is_what_the_make_recipe_makes(task, default_plan):
     from scp_wbc.methods.demo_prior import DemoPrior
