@@ -92,6 +92,11 @@ class ContactForceConfig:
     clamped to ``[0, max_force]``. Along the normal, the frame task keeps only damping
     ``normal_damping`` (1/s), so tangential motion stays position-controlled. Before the estimate
     first exceeds ``contact_threshold`` N the command is ``f_ref`` alone (no wind-up on approach).
+
+    ``friction_compensation`` (0..1) is the fraction of the observer's tangential force (the
+    estimated external force at the tool minus its part along the contact normal: sliding
+    friction, mostly) that a feed-forward torque ``-J_v^T F_t`` cancels while the force task is on;
+    its magnitude is capped at ``friction_max`` N. 0 turns it off.
     """
 
     active: bool = True
@@ -103,11 +108,14 @@ class ContactForceConfig:
     max_force: float = 40.0
     normal_damping: float = 30.0
     contact_threshold: float = 1.0
+    friction_compensation: float = 0.0
+    friction_max: float = 10.0
 
     def validate(self, source: str) -> None:
         _check_gains(source, "controller.force", self,
                      ("force_ref", "kp", "ki", "leak", "integral_limit", "max_force", "normal_damping",
-                      "contact_threshold"))
+                      "contact_threshold", "friction_compensation", "friction_max"))
+        check_range(source, "controller.force.friction_compensation", self.friction_compensation, 0.0, 1.0)
 
 
 @dataclass

@@ -32,8 +32,8 @@ class ControlStatus:
     ``alignment`` (rad) and ``force`` (N, reference - estimate) where defined; ``sigma_min`` is
     the smallest singular value of the tool Jacobian (nan while the singularity task is off);
     ``fallback`` is set (with ``fallback_reason``) when the safe torque replaced the QP's;
-    ``clipped`` when the final torque had to be clipped to ``tau_max``; ``stage_times`` (s) per
-    stage.
+    ``clipped`` when the final torque had to be clipped to ``tau_max``; ``friction_force`` (N)
+    the tangential force the friction feed-forward cancelled; ``stage_times`` (s) per stage.
     """
 
     solve_time: float = 0.0
@@ -45,6 +45,7 @@ class ControlStatus:
     clipped: bool = False
     force_command: float = 0.0
     force_estimate: float = 0.0
+    friction_force: float = 0.0
     sigma_min: float = math.nan
     qdd: np.ndarray | None = None
     stage_times: dict[str, float] = field(default_factory=dict)
@@ -58,8 +59,8 @@ class WholeBodyController:
     least-squares cost over ``qdd`` and the limits (position viability, braking also against the
     observer's external torque; velocity; torque) into bounds, solves one dense QP (again with
     the surface approach limit's row when the first solution breaks it) and returns
-    ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task) ``+ D dq`` (damping
-    compensation). If the QP fails or anything is non-finite it returns the
+    ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task) ``- J^T F_t``
+    (friction feed-forward, when on) ``+ D dq`` (damping compensation). If the QP fails or anything is non-finite it returns the
     safe torque ``g + D dq - k_fb dq`` and flags ``fallback``. The torque is always clipped to
     ``tau_max``.
     """
@@ -246,6 +247,9 @@ class WholeBodyController:
             f_ref = reference.force_normal if reference.force_normal is not None else c.force.force_ref
             f_cmd = ftask.update(f_est, self.dt, f_ref)
             feed_forward = ftask.joint_torque(state)
+            if c.force.friction_compensation > 0.0:
+                tau_friction = self._friction_feed_forward(state, R_s[:, 2], status)
+                feed_forward = feed_forward + tau_friction
             bias = bias + feed_forward
             status.force_command, status.force_estimate = f_cmd, f_est
             status.task_errors["force"] = ftask.force_error()
@@ -319,6 +323,20 @@ class WholeBodyController:
         out = self._finish(tau, status)
         times["output"] = perf() - t5
         return out
+
+    def _friction_feed_forward(self, state: RobotState, normal: np.ndarray, status: ControlStatus) -> np.ndarray:
+        """Torque (n,) N m cancelling ``force.friction_compensation`` of the observer's tangential
+        force at the tool (world, N; capped at ``force.friction_max``); its magnitude goes to
+        ``status.friction_force``."""
+        fc = self.config.force
+        F = self.estimator.force
+        F_t = F - float(F @ normal) * normal
+        mag = math.sqrt(float(F_t @ F_t))
+        scale = fc.friction_compensation
+        if mag > fc.friction_max:
+            scale *= fc.friction_max / mag
+        status.friction_force = scale * mag
+        return -scale * (state.J[:3].T @ F_t)
 
     def _approach_solve(self, res: QPResult, state: RobotState, contact: ContactFrame, normal: np.ndarray,
                         f_cmd: float, problem: tuple) -> tuple[QPResult, str]:

@@ -42,13 +42,15 @@ def contact_frame(surface, p_tool, active=True):
 
 
 def press_and_slide(robot_name, task_name, config_edit=None, mismatch=None, noise=0.0, force_ref=10.0,
-                    hold=0.3, settle=1.0, length=0.2, speed=0.1, seed=0, blink=None):
+                    hold=0.3, settle=1.0, length=0.2, speed=0.1, seed=0, blink=None, record=None):
     """Hold 2 cm above the surface (``hold`` s, contact inactive), approach and press with
     ``force_ref`` N (``settle`` s), then slide ``length`` m along the surface's local x at ``speed`` m/s.
     ``blink`` = (t0, t1) s switches the contact frame off over that window while the reference
     stays on the surface (the tool keeps pressing). Returns per-tick arrays over the slide:
     ground-truth normal force, estimated normal force, alignment error (rad), and the number of
-    fallback ticks over the whole run."""
+    fallback ticks over the whole run. A dict ``record`` receives, per slide tick, ``lag`` (m: the
+    reference's lead over the tool along the slide direction) and ``friction_force`` (N, from the
+    controller's status)."""
     robot, task, plant = make_plant(robot_name, task_name, mismatch, noise, seed)
     s = plant.surface
     x0, y0 = -0.5 * length, 0.0
@@ -82,6 +84,9 @@ def press_and_slide(robot_name, task_name, config_edit=None, mismatch=None, nois
             f_est.append(ctrl.estimator.normal_force(cf.normal))
             Tp = plant.tool_pose()
             align.append(np.arccos(np.clip(-Tp[:3, 2] @ cf.normal, -1.0, 1.0)))
+            if record is not None:
+                record.setdefault("lag", []).append(float((T[:3, 3] - Tp[:3, 3]) @ T[:3, 0]))
+                record.setdefault("friction_force", []).append(status.friction_force)
     return np.array(f_gt), np.array(f_est), np.array(align), fallbacks
 
 
