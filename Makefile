@@ -41,8 +41,9 @@ clean-venv:
 # The free-form policy sees the front camera beside the wrist one, the other two the side camera
 # (the cpu preset's): the choice that did best in closed loop on each task (results/README.md).
 # The committed datasets were recorded with the alignment task's target taken as still
-# (normal_alignment.follow_reference=false); `make demos` records them so again. `make results`
-# evaluates under today's controller defaults (results/README.md section 23).
+# (normal_alignment.follow_reference=false) and no friction feed-forward
+# (force.friction_compensation=0); `make demos` records them so again. `make results` evaluates
+# under today's controller defaults (results/README.md sections 23 and 25).
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?=
 STEPS    ?=
@@ -60,7 +61,8 @@ demos: $(STAMP)
 	EPISODES='$(EPISODES)'; for t in $(TASKS); do \
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-$$(case $$t in whiteboard) echo 200;; *) echo 100;; esac)} \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) \
-	  --controller-option normal_alignment.follow_reference=false --out data/$$t-iiwa14.zarr; done
+	  --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
+	  --out data/$$t-iiwa14.zarr; done
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \

@@ -96,7 +96,8 @@ class ContactForceConfig:
     ``friction_compensation`` (0..1) is the fraction of the observer's tangential force (the
     estimated external force at the tool minus its part along the contact normal: sliding
     friction, mostly) that a feed-forward torque ``-J_v^T F_t`` cancels while the force task is on;
-    its magnitude is capped at ``friction_max`` N. 0 turns it off.
+    its magnitude is capped at ``friction_max`` N. 0 turns it off (as in revision 1 of these
+    defaults, :data:`CONTROLLER_DEFAULTS`).
     """
 
     active: bool = True
@@ -108,7 +109,7 @@ class ContactForceConfig:
     max_force: float = 40.0
     normal_damping: float = 30.0
     contact_threshold: float = 1.0
-    friction_compensation: float = 0.0
+    friction_compensation: float = 1.0
     friction_max: float = 10.0
 
     def validate(self, source: str) -> None:
@@ -322,3 +323,22 @@ class ControllerConfig:
         check_range(source, "controller.fallback_damping", self.fallback_damping, 0.0)
         check_range(source, "controller.qp_eps", self.qp_eps, 1e-14, 1e-2)
         check_range(source, "controller.qp_max_iter", self.qp_max_iter, 1)
+
+
+#: Revision of :class:`ControllerConfig`'s defaults. What was recorded under an earlier revision
+#: (an evaluation's ``spec.json``, a dataset's attributes) runs again with :func:`defaults_options`.
+CONTROLLER_DEFAULTS = 2
+_DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {1: ("force.friction_compensation=0",), 2: ()}
+
+
+def defaults_options(revision: int) -> list[str]:
+    """The ``KEY=VALUE`` options of the ``controller:`` block that turn today's defaults into those
+    of ``revision``: 1, before the friction feed-forward was on by default; 2, today's.
+
+    Raises:
+        ConfigError: an unknown revision.
+    """
+    if revision not in _DEFAULTS_OPTIONS:
+        raise ConfigError(f"controller defaults revision {revision!r} is unknown; known: "
+                          f"{', '.join(map(str, sorted(_DEFAULTS_OPTIONS)))}")
+    return list(_DEFAULTS_OPTIONS[revision])

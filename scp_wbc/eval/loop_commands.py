@@ -203,6 +203,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
           extra_meta: dict[str, Any] | None = None, contact_frame: str = "tool",
           controller_options: list[str] | None = None) -> tuple[dict[str, Any], Any, Any]:
     from scp_wbc import __version__, numerics
+    from scp_wbc.control.config import CONTROLLER_DEFAULTS
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.episode import load_setup, run_trial
     from scp_wbc.eval.loop_viewer import LoopViewer
@@ -230,7 +231,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     config = {"checkpoint": str(setup.checkpoint) if setup.checkpoint else None, "time_budget": res.time_budget,
               "latency": latency, "disturbances": disturbances, "method_options": list(method_options or []),
               "contact_frame": contact_frame, "controller_options": list(controller_options or []),
-              "runner": "closed_loop", "rtf": res.rtf,
+              "controller_defaults": CONTROLLER_DEFAULTS, "runner": "closed_loop", "rtf": res.rtf,
               "ended": res.ended, "timing": res.timing, "numerics": numerics.report()}
     rec = results_record(task, robot, method, summary, seed, config)
     rec["version"] = __version__
@@ -307,7 +308,7 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     spec = rp.spec
     added = list(args.method_option)
     contact_frame = args.contact_frame or spec.contact_frame
-    controller_options = list(spec.controller_options) + list(args.controller_option)
+    controller_options = spec.effective_controller_options() + list(args.controller_option)
     changed = (added + ([f"--contact-frame {contact_frame}"] if contact_frame != spec.contact_frame else [])
                + [f"--controller-option {o}" for o in args.controller_option])
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")

@@ -42,11 +42,29 @@ class EvalSpec:
     method_options: list[str] = field(default_factory=list)  # KEY=VALUE of the method's config
     contact_frame: str = "tool"  # LoopConfig.contact_frame; "reference" in specs written before the key
     controller_options: list[str] = field(default_factory=list)  # KEY=VALUE of the controller block
+    controller_defaults: int = 2  # revision of the controller defaults it ran under (CONTROLLER_DEFAULTS)
+
+    def effective_controller_options(self) -> list[str]:
+        """The controller options that give today's code this spec's controller: those that restore
+        the defaults of its revision (:func:`~scp_wbc.control.config.defaults_options`), then its own."""
+        from scp_wbc.control.config import defaults_options
+
+        return defaults_options(self.controller_defaults) + list(self.controller_options)
 
 
 #: what a spec.json written before a key ran with (how it replays and resumes)
 LEGACY_SPEC = {"method_options": [], "contact_frame": "reference",
-               "controller_options": ["normal_alignment.follow_reference=false"]}
+               "controller_options": ["normal_alignment.follow_reference=false"], "controller_defaults": 1}
+
+
+def resolved_controller(task: str, controller_options: list[str]) -> dict[str, Any]:
+    """The controller block (as a dict) that ``task`` (name or path) runs with under these options."""
+    from scp_wbc.config import apply_overrides
+    from scp_wbc.expert.episode import controller_config_for
+    from scp_wbc.sim.task import load_task
+
+    cfg = apply_overrides(controller_config_for(load_task(task)), list(controller_options), "--controller-option")
+    return asdict(cfg)
 
 
 _WORKER: dict[str, Any] = {}
@@ -148,7 +166,7 @@ def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
         _WORKER["layouts"] = [group_layout(setup.task, spec.seed, i) for i in range(spec.groups)]
     layout = _WORKER["layouts"][g]
     loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency, contact_frame=spec.contact_frame,
-                      controller_options=list(spec.controller_options))
+                      controller_options=spec.effective_controller_options())
     dist = Disturbances(**spec.disturbances)
     log, res = run_trial(setup, seed=trial_seed(spec.seed, g, k), layout=layout, loop=loop, disturbances=dist,
                          extra_meta={"group": g, "trial": k})
@@ -192,13 +210,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
         raise ValueError(f"unknown method {spec.method!r}; known: {', '.join(METHODS)}")
     if spec.method in LEARNED:
         resolve_checkpoint(spec.task, spec.robot, spec.checkpoint)  # fail before creating anything
-    if spec.controller_options:  # a bad key fails here, not in every worker
-        from scp_wbc.config import apply_overrides
-        from scp_wbc.expert.episode import controller_config_for
-        from scp_wbc.sim.task import load_task
-
-        apply_overrides(controller_config_for(load_task(spec.task)), list(spec.controller_options),
-                        "--controller-option")
+    controller = resolved_controller(spec.task, spec.effective_controller_options())  # a bad key fails here
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
@@ -209,14 +221,20 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
         for key, value in LEGACY_SPEC.items():  # written before the key existed
             old.setdefault(key, value)
         keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "latency", "disturbances",
-                "method_options", "contact_frame", "controller_options")
+                "method_options", "contact_frame")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
+        if same:  # the same controller, whichever options and defaults revision spelled it
+            from scp_wbc.control.config import defaults_options
+
+            old_options = defaults_options(old["controller_defaults"]) + list(old["controller_options"])
+            same = resolved_controller(spec.task, old_options) == controller
         if not same:
             raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
                              f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
                              f"latency {old.get('latency')}, disturbances {old.get('disturbances')}, "
                              f"method options {old.get('method_options')}, contact frame "
-                             f"{old.get('contact_frame')}, controller options {old.get('controller_options')}); "
+                             f"{old.get('contact_frame')}, controller options {old.get('controller_options')} on the "
+                             f"controller defaults of revision {old.get('controller_defaults')}); "
                              "use another --out")
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"
@@ -264,7 +282,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     config = {"groups": spec.groups, "trials_per_group": spec.trials, "checkpoint": spec.checkpoint,
               "time_budget": spec.time_budget, "latency": spec.latency, "disturbances": spec.disturbances,
               "method_options": list(spec.method_options), "contact_frame": spec.contact_frame,
-              "controller_options": list(spec.controller_options), "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
+              "controller_options": list(spec.controller_options),
+              "controller_defaults": spec.controller_defaults, "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
     rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))
     return rec

@@ -27,8 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
                    dest="controller_option",
                    help="override a key of the task's controller block, e.g. "
-                        "normal_alignment.follow_reference=false (as the committed datasets were recorded; "
-                        "stored in the dataset's attributes; repeatable)")
+                        "force.friction_compensation=0 (the committed datasets were recorded with that and "
+                        "normal_alignment.follow_reference=false; stored in the dataset's attributes; "
+                        "repeatable)")
     p.set_defaults(func=_demos)
 
 

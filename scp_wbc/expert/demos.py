@@ -16,7 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from scp_wbc.config import ConfigError
-from scp_wbc.data.replay_buffer import ReplayBuffer, demos_schema
+from scp_wbc.data.replay_buffer import ReplayBuffer, SchemaMismatchError, demos_schema
 from scp_wbc.expert.episode import EpisodeConfig, ExpertMethod, prepare_robot_and_plant, run_episode, start_configuration
 from scp_wbc.expert.operator import OperatorConfig
 
@@ -45,12 +45,51 @@ class DemosReport:
 def dataset_attrs(task: Any, robot: Any, seed: int, controller_options: list[str] | None = None) -> dict[str, Any]:
     """Root attributes of a demonstration dataset (compared when a dataset is resumed).
     ``controller_options``: the ``KEY=VALUE`` changes already applied to ``task.controller``
-    (a dataset recorded before the key has none stored, and is not checked for it)."""
+    (a dataset recorded before the key has none stored, and is not checked for it), on the
+    controller defaults of revision ``controller_defaults``
+    (:data:`~scp_wbc.control.config.CONTROLLER_DEFAULTS`; see :func:`resumable_attrs`)."""
+    from scp_wbc.control.config import CONTROLLER_DEFAULTS
+
     return {"task": task.name, "robot": robot.name, "camera_names": list(task.cameras.names),
             "image_size": list(task.cameras.size), "camera_fovy_deg": float(task.cameras.fovy_deg),
             "camera_framing": float(task.cameras.framing), "low_dim_hz": float(task.episode.record_hz),
             "image_hz": float(task.episode.policy_hz), "seed": int(seed), "generator": "scripted-operator",
-            "controller_options": list(controller_options or [])}
+            "controller_options": list(controller_options or []), "controller_defaults": CONTROLLER_DEFAULTS}
+
+
+def resumable_attrs(out: str | Path, attrs: dict[str, Any]) -> dict[str, Any]:
+    """``attrs`` as the dataset at ``out`` stores them when it was recorded under the same controller
+    on an earlier revision of the controller defaults; otherwise ``attrs`` unchanged (a new dataset,
+    or one :meth:`ReplayBuffer.open_or_create` compares).
+
+    A dataset that stores ``controller_options`` but no ``controller_defaults`` was recorded under
+    revision 1: it is the same controller when the options asked for now are its own plus those
+    that restore revision 1's defaults (:func:`~scp_wbc.control.config.defaults_options`), in any
+    order.
+
+    Raises:
+        SchemaMismatchError: a revision-1 dataset asked to go on under another controller.
+    """
+    from scp_wbc.control.config import defaults_options
+
+    path = Path(out)
+    if not (path.exists() and any(path.iterdir())):
+        return attrs
+    try:
+        stored = ReplayBuffer.open(path, "r").attrs
+    except (ValueError, OSError, KeyError):  # not a dataset: the resume check reports it
+        return attrs
+    if "controller_options" not in stored or "controller_defaults" in stored:
+        return attrs
+    old = list(stored["controller_options"])
+    if sorted(old + defaults_options(1)) != sorted(attrs["controller_options"]):
+        raise SchemaMismatchError(
+            f"{path}: recorded under revision 1 of the controller defaults with controller options {old}; "
+            f"it goes on only with the same controller: --controller-option "
+            f"{' --controller-option '.join(old + defaults_options(1))}")
+    same = {k: v for k, v in attrs.items() if k != "controller_defaults"}
+    same["controller_options"] = old
+    return same
 
 
 def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | Path, *,
@@ -85,7 +124,8 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
     cfg = episode_config or EpisodeConfig()
     cfg.images = True
     schema = demos_schema(robot.n, list(task.cameras.names), tuple(task.cameras.size))
-    rb = ReplayBuffer.open_or_create(out, dataset_attrs(task, robot, seed, controller_options), schema)
+    rb = ReplayBuffer.open_or_create(out, resumable_attrs(out, dataset_attrs(task, robot, seed, controller_options)),
+                                     schema)
     have = rb.n_episodes
     metas = rb.attrs["episodes"]
     attempt = (max(int(m.get("attempt", -1)) for m in metas) + 1) if metas else 0

@@ -54,10 +54,12 @@ def test_the_make_recipe_overrides_apply_to_every_task():
 
 
 def test_the_make_recipe_records_demonstrations_with_the_committed_controller():
-    """The committed datasets were recorded with the alignment target taken as still."""
+    """The committed datasets were recorded with the alignment target taken as still and no
+    friction feed-forward."""
     demos = [line for line in _recipe() if line.startswith("demos ")]
     assert len(demos) == len(TASKS)
     assert all("--controller-option normal_alignment.follow_reference=false" in line for line in demos)
+    assert all("--controller-option force.friction_compensation=0" in line for line in demos)
 
 
 @pytest.mark.parametrize("task", TASKS)

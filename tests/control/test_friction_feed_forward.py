@@ -72,7 +72,7 @@ def test_friction_feed_forward_is_off_without_contact():
 def test_friction_keys_are_checked():
     cfg = from_dict(ControllerConfig, {"force": {"friction_compensation": 0.5, "friction_max": 4.0}}, "task.yaml")
     assert (cfg.force.friction_compensation, cfg.force.friction_max) == (0.5, 4.0)
-    assert ControllerConfig().force.friction_compensation == 0.0
+    assert ControllerConfig().force.friction_compensation == 1.0  # on by default
     for bad in ({"friction_compensation": 1.5}, {"friction_compensation": -0.1}, {"friction_max": -1.0}):
         with pytest.raises(ConfigError, match="friction"):
             from_dict(ControllerConfig, {"force": bad}, "task.yaml")

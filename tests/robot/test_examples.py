@@ -103,3 +103,22 @@ def test_numerics_paths_runs_each_row_on_its_code_paths():
     portable = rows[-1].split("numerics portable)")[1].split()
     assert portable[:5] == ["Haswell", "proxsuite_pywrap_avx2", "AVX2", "off", "off"], rows[-1]
     assert portable[-2] == "--" and float(portable[-3]) >= 0.0
+
+
+def test_tangential_lag_measures_the_lag_in_the_tool_plane(tmp_path):
+    """A log whose reference runs 4 mm ahead of the tool along x and 9 mm above it (along the tool
+    axis, which does not count) while in contact, 50 mm ahead while not: median 4 mm."""
+    from scp_wbc.eval.log import RunLog
+
+    T, n = 100, 7
+    z = np.zeros(T)
+    contact = np.arange(T) < 60
+    tool = np.zeros((T, 3))
+    ref = tool + np.where(contact[:, None], [0.004, 0.0, 0.009], [0.05, 0.0, 0.0])
+    RunLog(time=np.arange(T) / 120, q=np.zeros((T, n)), dq=np.zeros((T, n)), tau=np.zeros((T, n)), tool_pos=tool,
+           tool_quat=np.tile([1.0, 0, 0, 0], (T, 1)), force_est=z, force_gt=z, in_contact=contact,
+           contact_cmd=contact, stroke_id=-np.ones(T, np.int32), stains_remaining=np.zeros(T, np.int32),
+           surface_distance=z, ori_error=z, events=[], meta={}, ref_pos=ref,
+           ref_quat=np.tile([1.0, 0, 0, 0], (T, 1))).save(tmp_path / "ev" / "logs" / "g0_t0.npz")
+    out = run_example("tangential_lag.py", str(tmp_path / "ev"), cwd=tmp_path)
+    assert "1 logs, tool off its reference in contact: median 4.00 mm, p95 4.00 mm" in out

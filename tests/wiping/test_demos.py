@@ -184,3 +184,26 @@ def test_controller_options_are_applied_and_recorded(small_task_file, tmp_path, 
     assert cli_main(["demos", "--task", str(small_task_file), "--episodes", "2", "--out", str(out),
                      "--no-progress"]) != 0
     assert ReplayBuffer.open(out, "r").n_episodes == 1
+
+
+def test_a_dataset_of_the_earlier_controller_defaults_goes_on_only_under_that_controller(small_task_file, tmp_path,
+                                                                                          capsys):
+    """Recorded before the friction feed-forward was on by default (no ``controller_defaults`` stored):
+    resumed with its own options plus ``force.friction_compensation=0`` (the same controller), refused
+    with its options alone (today's defaults would change the controller mid-dataset)."""
+    import zarr
+
+    out = tmp_path / "rev1.zarr"
+    opt = "normal_alignment.follow_reference=false"
+    args = ["demos", "--task", str(small_task_file), "--out", str(out), "--no-progress", "--controller-option", opt]
+    assert cli_main(args + ["--episodes", "1"]) == 0
+    assert ReplayBuffer.open(out, "r").attrs["controller_defaults"] == 2
+    root = zarr.open_group(str(out), mode="r+")
+    del root.attrs["controller_defaults"]  # as the earlier code wrote it
+    assert cli_main(args + ["--episodes", "2"]) == 2
+    assert "force.friction_compensation=0" in capsys.readouterr().err
+    assert ReplayBuffer.open(out, "r").n_episodes == 1
+    assert cli_main(args + ["--episodes", "2", "--controller-option", "force.friction_compensation=0"]) == 0
+    rb = ReplayBuffer.open(out, "r")
+    assert rb.n_episodes == 2
+    assert rb.attrs["controller_options"] == [opt] and "controller_defaults" not in rb.attrs

@@ -1,0 +1,56 @@
+"""Revisions of the controller defaults: what an evaluation recorded under an earlier one runs with."""
+
+import json
+
+import pytest
+
+from scp_wbc.config import ConfigError
+from scp_wbc.control import CONTROLLER_DEFAULTS, ControllerConfig, defaults_options
+from scp_wbc.eval.loop_eval import EvalSpec, evaluate, load_spec, resolved_controller
+
+_SPEC = {"task": "whiteboard", "robot": "iiwa14", "method": "expert", "groups": 1, "trials": 1, "seed": 0,
+         "checkpoint": None, "demos": None, "ee_frame": None, "time_budget": 0.2, "latency": "measured",
+         "workers": 1, "keep_logs_per_group": 0, "save_all_logs": False, "disturbances": {},
+         "method_options": []}
+
+
+def test_each_revision_names_the_options_that_restore_it():
+    assert CONTROLLER_DEFAULTS == 2 and EvalSpec("t", "r", "m").controller_defaults == CONTROLLER_DEFAULTS
+    assert defaults_options(CONTROLLER_DEFAULTS) == []
+    assert defaults_options(1) == ["force.friction_compensation=0"]
+    assert ControllerConfig().force.friction_compensation == 1.0
+    with pytest.raises(ConfigError, match="revision 7"):
+        defaults_options(7)
+
+
+@pytest.mark.parametrize("era", ["before the contact frame", "before the revision key"])
+def test_an_old_spec_runs_with_the_defaults_it_was_written_under(tmp_path, era):
+    spec = dict(_SPEC)
+    if era == "before the revision key":
+        spec.update(contact_frame="tool", controller_options=[])
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    old = load_spec(tmp_path)
+    assert old.controller_defaults == 1
+    options = old.effective_controller_options()
+    assert options[0] == "force.friction_compensation=0"
+    assert ("normal_alignment.follow_reference=false" in options) == (era == "before the contact frame")
+    cfg = resolved_controller(old.task, options)
+    assert cfg["force"]["friction_compensation"] == 0.0
+    assert resolved_controller("whiteboard", [])["force"]["friction_compensation"] == 1.0
+
+
+def test_a_resume_compares_the_controller_not_its_spelling(tmp_path):
+    spec = dict(_SPEC, contact_frame="tool", controller_options=[])
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    base = dict(task="whiteboard", robot="iiwa14", method="expert", groups=1, trials=1, time_budget=0.2,
+                keep_logs_per_group=0)
+    with pytest.raises(ValueError, match="revision 1"):  # today's defaults: another controller
+        evaluate(EvalSpec(**base), tmp_path, progress=False)
+    assert not (tmp_path / "trials.jsonl").exists()
+    rec = evaluate(EvalSpec(**base, controller_options=["force.friction_compensation=0"]), tmp_path, progress=False)
+    assert rec["config"]["controller_defaults"] == 2
+    assert len((tmp_path / "trials.jsonl").read_text().splitlines()) == 1
+    now = load_spec(tmp_path)
+    assert (now.controller_defaults, now.controller_options) == (2, ["force.friction_compensation=0"])
+    with pytest.raises(ValueError, match="revision 2"):
+        evaluate(EvalSpec(**base), tmp_path, progress=False)
