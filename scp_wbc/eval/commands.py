@@ -52,6 +52,7 @@ def results_record(task_arg: str, robot_arg: str, method: str, summary: dict[str
 
 def _eval(args: argparse.Namespace) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from scp_wbc.control.config import CONTROLLER_DEFAULTS
     from scp_wbc.expert.episode import EpisodeConfig
     from scp_wbc.eval.trials import EVAL_METHODS, TrialsError, run_trials
     from scp_wbc.robot import load_robot
@@ -87,7 +88,7 @@ def _eval(args: argparse.Namespace) -> int:
             bar.close()
     config = {"groups": args.groups, "trials_per_group": args.trials, "task_file": str(task.source),
               "robot_file": str(args.robot), "time_budget": cfg.time_budget or task.episode.time_budget,
-              "layouts": res.layouts}
+              "layouts": res.layouts, "controller_defaults": CONTROLLER_DEFAULTS}
     rec = results_record(args.task, args.robot, args.method, res.summary, args.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))
     (out / "trials.jsonl").write_text("".join(json.dumps(l, default=float) + "\n" for l in lines))

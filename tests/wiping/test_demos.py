@@ -166,6 +166,7 @@ def test_eval_cli_writes_results(small_task_file, tmp_path):
               "peak_acc", "unsafe_events", "trials", "seed", "config", "version"):
         assert k in r
     assert r["task"] == "whiteboard_small" and r["method"] == "expert" and r["trials"] == 1
+    assert r["config"]["controller_defaults"] == 2
     assert r["success_mean"] == 1.0 and r["awt"] >= 1.0 and r["unsafe_events"] == 0
     assert 0.0 < r["sae_pos_mm"] < 15.0 and r["sae_ori_deg"] < 10.0
     assert cli_main(["eval", "--task", str(small_task_file), "--method", "nope", "--out", str(out)]) == 2
