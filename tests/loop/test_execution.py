@@ -59,11 +59,17 @@ def test_scp_is_smoother_than_dp(runs):
     6.5 m/s^2 and SCP's 5.1 to 9.5, SCP's coming from one lift-off each, where the surface model
     fitted from this one operator run is extrapolated beyond the region it saw and force
     regulation holds the sponge down until the reference is far above the board. The
-    evaluations' peak accelerations (100 demonstrations per surface model) are in results/."""
+    evaluations' peak accelerations (100 demonstrations per surface model) are in results/.
+
+    The friction feed-forward (on by default) lets the sponge follow SCP's reference where the
+    sliding friction had smoothed its motion: SCP's mean acceleration here is 1.01 m/s^2 against
+    DP's 1.60 with it, 0.85 against 1.59 without (fading it out at low sliding speed, where the
+    friction flips sign, still gives 0.96: the stroke reversals are not where it comes from). The
+    bound on it is 0.7 x DP's; curvature stays at about a third of DP's."""
     out, _ = runs
     dp, scp = out["dp"][1], out["scp"][1]
     assert np.isfinite(dp.peak_acc) and np.isfinite(scp.peak_acc)
-    assert scp.mean_acc < 0.6 * dp.mean_acc, (scp.mean_acc, dp.mean_acc)
+    assert scp.mean_acc < 0.7 * dp.mean_acc, (scp.mean_acc, dp.mean_acc)
     assert scp.curvature_p95 < 0.6 * dp.curvature_p95, (scp.curvature_p95, dp.curvature_p95)
 
 
