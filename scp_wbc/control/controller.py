@@ -60,9 +60,9 @@ class WholeBodyController:
     observer's external torque; velocity; torque) into bounds, solves one dense QP (again with
     the surface approach limit's row when the first solution breaks it) and returns
     ``tau = M qdd + h + tau_bias``, ``tau_bias = -J^T n f_cmd`` (force task) ``- J^T F_t``
-    (friction feed-forward, when on) ``+ D dq`` (damping compensation). If the QP fails or anything is non-finite it returns the
-    safe torque ``g + D dq - k_fb dq`` and flags ``fallback``. The torque is always clipped to
-    ``tau_max``.
+    (friction feed-forward, when on) ``+ D dq`` (damping compensation). If the QP fails or
+    anything is non-finite it returns the safe torque ``g + D dq - k_fb dq`` and flags
+    ``fallback``. The torque is always clipped to ``tau_max``.
     """
 
     def __init__(self, robot: RobotModel, config: ControllerConfig | None = None, dt: float = 1e-3,

@@ -283,7 +283,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
               "time_budget": spec.time_budget, "latency": spec.latency, "disturbances": spec.disturbances,
               "method_options": list(spec.method_options), "contact_frame": spec.contact_frame,
               "controller_options": list(spec.controller_options),
-              "controller_defaults": spec.controller_defaults, "runner": "closed_loop", "rtf_mean": float(np.mean(rtf)) if rtf else None}
+              "controller_defaults": spec.controller_defaults, "runner": "closed_loop",
+              "rtf_mean": float(np.mean(rtf)) if rtf else None}
     rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))
     return rec
