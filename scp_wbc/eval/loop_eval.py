@@ -20,6 +20,13 @@ from typing import Any, Callable
 import numpy as np
 
 
+def _controller_defaults() -> int:
+    """Today's revision of the controller defaults (:data:`~scp_wbc.control.config.CONTROLLER_DEFAULTS`)."""
+    from scp_wbc.control.config import CONTROLLER_DEFAULTS
+
+    return CONTROLLER_DEFAULTS
+
+
 @dataclass
 class EvalSpec:
     """What to evaluate (names or YAML paths) and how."""
@@ -42,7 +49,7 @@ class EvalSpec:
     method_options: list[str] = field(default_factory=list)  # KEY=VALUE of the method's config
     contact_frame: str = "tool"  # LoopConfig.contact_frame; "reference" in specs written before the key
     controller_options: list[str] = field(default_factory=list)  # KEY=VALUE of the controller block
-    controller_defaults: int = 2  # revision of the controller defaults it ran under (CONTROLLER_DEFAULTS)
+    controller_defaults: int = field(default_factory=_controller_defaults)  # revision it ran under
 
     def effective_controller_options(self) -> list[str]:
         """The controller options that give today's code this spec's controller: those that restore
