@@ -31,6 +31,7 @@ acceleration is continuous as well.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -155,7 +156,8 @@ class PoseDMP:
         return self
 
     def plan(self, profile: PathSpeedProfile, start: PoseState | None = None,
-             max_angular_speed: float | None = None, max_path_accel: float = 1.0) -> PoseTrajectory:
+             max_angular_speed: float | None = None, max_path_accel: float = 1.0,
+             max_accel: float | None = None) -> PoseTrajectory:
         """Roll out both systems on one phase and sample them with ``profile`` (s in m along the path).
 
         ``start``: the robot's current state (default: the demonstration's first pose at rest or
@@ -164,18 +166,27 @@ class PoseDMP:
         (many rad/m, e.g. a turn over a millimetre of travel), the path speed is
         lowered so that ``|omega| <= max_angular_speed``, with path accelerations of at most
         ``max_path_accel`` m/s^2 towards the lowered speed (:meth:`PathSpeedProfile.limited`).
-        Position and orientation stay in correspondence; the limited plan covers less path.
+        ``max_accel`` (m/s^2, world): where the position path bends sharply (a stroke reversal,
+        a start whose velocity points away from the path), the path speed is lowered so that the
+        path's curvature term ``|d2y/dsigma2| (ds/dt / L)^2`` stays under it; when even the start
+        speed is too fast for the bend right after the start, the phase starts slower
+        (:meth:`start_rate`): ``dy0 = L v / ds(0)`` grows, the path first carries on along the
+        start velocity and turns over a longer distance, and the velocity at t = 0 is still
+        ``v``. Position and orientation stay in correspondence; a limited plan covers less path.
         """
         if self.position.weights is None:
             raise DMPError("PoseDMP: fit() must be called before plan()")
+        for name, value in (("max_angular_speed", max_angular_speed), ("max_accel", max_accel)):
+            if value is not None and not value > 0.0:
+                raise DMPError(f"{name} must be > 0 or None, got {value}")
         L = self.length
         ds0 = float(profile.ds[0])
-        y0 = dy0 = q0 = eta0 = None
+        y0 = v0 = q0 = eta0 = None
         if start is not None:
             y0 = np.asarray(start.position, float)
+            v0 = np.asarray(start.velocity, float)
             q0 = Q.normalize(start.quat)
             if ds0 > 1e-9:
-                dy0 = L * np.asarray(start.velocity, float) / ds0
                 # omega is not tied to the path speed: measured at a slow start, eta0 would be
                 # multiplied by the faster phase rate later on (a spin-up); it is measured at
                 # the mean path speed instead when that is faster
@@ -183,20 +194,114 @@ class PoseDMP:
                 eta0 = L * np.asarray(start.angular_velocity, float) / max(ds0, ds_mean)
         sigma_max = float(profile.s[-1]) / L
         qpath = self.orientation.rollout_phase(sigma_max, q0, eta0)
+        h = L * float(qpath.sigma[1] - qpath.sigma[0])  # path grid step, m
+        caps = []
         if max_angular_speed is not None:
-            if not max_angular_speed > 0.0:
-                raise DMPError(f"max_angular_speed must be > 0 rad/s or None, got {max_angular_speed}")
             # omega = eta dsigma/dt = (|eta| / L) ds/dt along the grid
             rate = np.linalg.norm(qpath.dy, axis=1) / L
             rate = np.maximum(rate, np.concatenate([rate[1:], rate[-1:]]))  # eta is linear in between
-            v_cap = max_angular_speed / np.maximum(rate, 1e-12)
-            profile = profile.limited(v_cap, L * float(qpath.sigma[1] - qpath.sigma[0]), max_path_accel)
+            caps.append(max_angular_speed / np.maximum(rate, 1e-12))
+        accel: float | np.ndarray = max_path_accel
+        if max_accel is not None:
+            moving = v0 is not None and ds0 > 1e-9
+            if moving:
+                ds0 = self.start_rate(ds0, y0, v0, sigma_max, max_accel, max_path_accel)
+            cap, accel = self._limits(sigma_max, y0, self._dy0(v0, ds0), max_accel, max_path_accel,
+                                      float(np.max(profile.ds)))
+            if moving:
+                # from the start speed on: never forced to slow down faster than the profile may
+                # (a bend too close to slow for in time is taken above the limit rather than with
+                # a jump in speed at the start)
+                brake = ds0**2 - 2.0 * h * np.concatenate([[0.0], np.cumsum(accel)])
+                cap = np.maximum(cap, np.sqrt(np.maximum(brake, 0.0)))
+                cap[0] = ds0
+            caps.append(cap)
+        if caps:
+            n = min(len(c) for c in caps)
+            accel = accel if np.ndim(accel) == 0 else np.asarray(accel)[: max(n - 1, 1)]
+            profile = profile.limited(np.min(np.stack([c[:n] for c in caps]), axis=0), h, accel)
             sigma_max = float(profile.s[-1]) / L
-        ppath = self.position.rollout_phase(sigma_max, y0, dy0)
+        ppath = self.position.rollout_phase(sigma_max, y0, self._dy0(v0, ds0))
         pos, vel, acc = sample_in_time(ppath, profile)
         quat, omega, alpha = sample_quat_in_time(qpath, profile.s / L, profile.ds / L, profile.dds / L)
         return PoseTrajectory(profile.t.copy(), pos, quat, vel, omega, acc, alpha,
                               ppath.saturated)
+
+    def _dy0(self, v0: np.ndarray | None, ds0: float) -> np.ndarray | None:
+        """Start slope dy/dsigma (m) that gives the world velocity ``v0`` at path speed ``ds0``."""
+        return None if v0 is None or ds0 <= 1e-9 else self.length * v0 / ds0
+
+    def _limits(self, sigma_max: float, y0: np.ndarray | None, dy0: np.ndarray | None, max_accel: float,
+                max_path_accel: float, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
+        """Path-speed cap (m/s, per grid point) and path-acceleration bound (m/s^2, per grid
+        interval) of the rolled-out position path under the bend limit.
+
+        The world velocity is ``g ds/dt`` along the path, ``g = |dy/dsigma| / L`` (1 on a path
+        followed at its learned rate; above 1 while a start velocity that does not match the
+        path decays). The cap keeps the bend term ``|d2y/dsigma2| (ds/dt / L)^2`` under
+        ``max_accel`` and the world speed ``g ds/dt`` under ``1.05 max_speed``; the bound keeps the
+        world tangential acceleration ``g d2s/dt2`` under ``max_path_accel``.
+        """
+        L = self.length
+        path = self.position.rollout_phase(sigma_max, y0, dy0)
+        a = np.linalg.norm(path.ddy, axis=1)
+        a = np.maximum(a, np.concatenate([a[1:], a[-1:]]))  # ddy is linear in between
+        g = np.linalg.norm(path.dy, axis=1) / L
+        cap = np.minimum(L * np.sqrt(max_accel / np.maximum(a, 1e-12)), 1.05 * max_speed / np.maximum(g, 1.0))
+        gi = np.maximum(np.maximum(g[:-1], g[1:]), 1.0) if len(g) > 1 else np.maximum(g, 1.0)
+        return cap, max_path_accel / gi
+
+    def start_rate(self, ds0: float, y0: np.ndarray, v0: np.ndarray, sigma_max: float, max_accel: float,
+                   max_path_accel: float, iterations: int = 12) -> float:
+        """The path speed (m/s, at most ``ds0``) to start at so that the bend right after the start
+        can be taken within the bend limit.
+
+        A start at ``ds0`` whose path turns right away (``v0`` pointing away from the learned
+        path, e.g. a stroke reversal) would need to slow down faster than ``max_path_accel`` to
+        keep under ``max_accel``. Starting at a lower path speed ``r`` keeps the world velocity
+        ``v0`` (``dy0 = L v0 / r``) and widens the turn: the path carries on along ``v0`` for
+        longer. Only the start transient counts, the first ``5 / alpha_z`` of the phase (where the
+        mismatch of ``dy0`` has not yet decayed); bends further on are slowed for by the profile.
+        The widening is bounded: the path may carry on along ``v0`` at most ``|v0|^2 / max_accel``
+        (twice the braking distance) further than it does from ``ds0``. Within that, the largest
+        ``r`` whose cap, after the deceleration pass of :meth:`PathSpeedProfile.limited`, admits
+        ``r`` at the start is found by bisection; if none does, the widest turn allowed is taken.
+        """
+        h = self.length / self.config.n_steps
+        window = max(2, int(np.ceil(5.0 / self.config.alpha_z * self.config.n_steps)) + 1)
+        sig_w = min(sigma_max, window / self.config.n_steps)
+        speed = float(np.linalg.norm(v0))
+        u = v0 / speed
+
+        def reachable(r: float) -> bool:
+            v, acc = self._limits(sig_w, y0, self.length * v0 / r, max_accel, max_path_accel, np.inf)
+            v, acc = v[:window], acc[: window - 1]
+            lim = float(v[-1])
+            for j in range(len(v) - 2, -1, -1):
+                lim = min(float(v[j]), math.sqrt(lim * lim + 2.0 * h * float(acc[j])))
+            return lim >= r
+
+        def excursion(r: float) -> float:  # m the path goes along v0 beyond the start
+            y = self.position.rollout_phase(min(sigma_max, 4 * window / self.config.n_steps), y0,
+                                            self.length * v0 / r).y
+            return float(np.max((y - y0) @ u))
+
+        if reachable(ds0):
+            return ds0
+        budget = excursion(ds0) + speed**2 / max_accel
+        lo, hi = 1e-3, ds0  # the smallest r within the excursion budget
+        if excursion(lo) > budget:
+            for _ in range(iterations):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if excursion(mid) <= budget else (mid, hi)
+            lo = hi
+        if not reachable(lo):
+            return lo
+        hi = ds0
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if reachable(mid) else (lo, mid)
+        return lo
 
 
 def splice(old: PoseTrajectory, new: PoseTrajectory, t_switch: float, blend: float = 0.0) -> PoseTrajectory:

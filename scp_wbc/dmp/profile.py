@@ -57,24 +57,28 @@ class PathSpeedProfile:
         dds = (speed - v0) * dphi
         return cls(t, s, ds, dds)
 
-    def limited(self, v_cap: np.ndarray, h: float, max_accel: float) -> "PathSpeedProfile":
+    def limited(self, v_cap: np.ndarray, h: float, max_accel: float | np.ndarray) -> "PathSpeedProfile":
         """The same timing law with the path speed kept under a speed limit that varies along the path.
 
         ``v_cap[j]`` (>= 0) is the largest allowed speed at ``s = j h`` (its square linear between
         grid points, i.e. constant deceleration; the last value beyond). The limit is first made
-        reachable with path accelerations of at most ``max_accel`` (a backward and a forward pass
-        over the grid), then the speed is ``min(ds(t), limit(s(t)))``, integrated from ``s[0]``;
-        unlimited samples keep their ``dds``. The profile keeps its times, so a limited one ends
-        earlier on the path.
+        reachable with path accelerations of at most ``max_accel`` (a scalar, or one value per
+        grid interval ``[j h, (j + 1) h]``; a backward and a forward pass over the grid), then the
+        speed is ``min(ds(t), limit(s(t)))``, integrated from ``s[0]``; unlimited samples keep
+        their ``dds``. The profile keeps its times, so a limited one ends earlier on the path.
         """
-        if h <= 0 or max_accel <= 0:
-            raise DMPError(f"speed limit: need grid step > 0 and max_accel > 0 (got {h}, {max_accel})")
         v = np.maximum(np.asarray(v_cap, float), 0.0).copy()
-        two_ah = 2.0 * max_accel * h
+        n_int = max(len(v) - 1, 1)
+        acc = np.asarray(max_accel, float)
+        acc = np.full(n_int, float(acc)) if acc.ndim == 0 else acc
+        if h <= 0 or acc.shape != (n_int,) or not np.all(acc > 0):
+            raise DMPError(f"speed limit: need grid step > 0 and max_accel > 0, a scalar or one per grid "
+                           f"interval ({n_int}); got h = {h}, max_accel of shape {acc.shape}, min {acc.min():g}")
+        two_ah = (2.0 * h * acc).tolist()
         for j in range(len(v) - 2, -1, -1):
-            v[j] = min(v[j], math.sqrt(v[j + 1] ** 2 + two_ah))
+            v[j] = min(v[j], math.sqrt(v[j + 1] ** 2 + two_ah[j]))
         for j in range(1, len(v)):
-            v[j] = min(v[j], math.sqrt(v[j - 1] ** 2 + two_ah))
+            v[j] = min(v[j], math.sqrt(v[j - 1] ** 2 + two_ah[j - 1]))
         n = len(self.t)
         ds_in, t = self.ds, self.t
         s = np.empty(n)

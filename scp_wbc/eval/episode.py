@@ -116,20 +116,25 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
 
 
 def method_config(method: str, options: list[str] | tuple[str, ...], task: Any = None) -> Any:
-    """The method's config: the task's section (``scp:`` in the task file) with ``KEY=VALUE``
-    options applied on top; ``None`` when the method has no config.
+    """The method's config with ``KEY=VALUE`` options applied on top; ``None`` when the method has
+    no config.
 
-    Only ``scp`` has a config (:class:`~scp_wbc.methods.scp.SCPConfig`, e.g.
-    ``free_distance=[0.03,0.06]`` or ``primitive.max_speed=0.3``).
+    ``scp``: the task's section (``scp:`` in the task file) or :class:`~scp_wbc.methods.scp.SCPConfig`
+    (e.g. ``free_distance=[0.03,0.06]`` or ``primitive.max_speed=0.3``); ``mdp``:
+    :class:`~scp_wbc.methods.mdp.MDPConfig` (``primitive.KEY=VALUE`` only).
 
     Raises:
         ConfigError: options for a method without a config, or an unknown key / bad value.
     """
     from scp_wbc.config import ConfigError, apply_overrides
 
+    if method == "mdp":
+        from scp_wbc.methods.mdp import MDPConfig
+
+        return apply_overrides(MDPConfig(), list(options), "--method-option") if options else MDPConfig()
     if method != "scp":
         if options:
-            raise ConfigError(f"--method-option: method {method!r} takes no options (only scp does)")
+            raise ConfigError(f"--method-option: method {method!r} takes no options (only scp and mdp do)")
         return None
     from scp_wbc.methods.scp import SCPConfig
 
@@ -144,6 +149,8 @@ def method_kwargs(setup: TrialSetup) -> dict[str, Any]:
         kw["prior"] = setup.prior
         cfg = setup.method_config
         kw["config"] = cfg if cfg is not None else method_config("scp", (), setup.task)
+    if setup.method_name == "mdp" and setup.method_config is not None:
+        kw["primitive"] = setup.method_config.primitive
     if setup.method_name == "acp" and setup.policy is not None:
         acp = getattr(getattr(setup.policy, "cfg", None), "acp", None)
         if acp is not None:

@@ -52,7 +52,8 @@ def _add_world_options(p: argparse.ArgumentParser) -> None:
 def _add_method_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method-option", action="append", default=[], metavar="KEY=VALUE", dest="method_option",
                    help="override a field of the method's config, e.g. free_distance=[0.03,0.06] "
-                        "(scp only; see scp_wbc.methods.scp.SCPConfig; repeatable)")
+                        "(scp: scp_wbc.methods.scp.SCPConfig; mdp: primitive.KEY=VALUE only, "
+                        "scp_wbc.methods.mdp.MDPConfig; repeatable)")
 
 
 def _add_loop_options(p: argparse.ArgumentParser) -> None:
@@ -205,6 +206,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     from scp_wbc import __version__, numerics
     from scp_wbc.control.config import CONTROLLER_DEFAULTS
     from scp_wbc.eval.commands import results_record
+    from scp_wbc.methods.primitive import PRIMITIVE_DEFAULTS
     from scp_wbc.eval.episode import load_setup, run_trial
     from scp_wbc.eval.loop_viewer import LoopViewer
     from scp_wbc.eval.metrics import aggregate, trial_metrics
@@ -231,7 +233,8 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     config = {"checkpoint": str(setup.checkpoint) if setup.checkpoint else None, "time_budget": res.time_budget,
               "latency": latency, "disturbances": disturbances, "method_options": list(method_options or []),
               "contact_frame": contact_frame, "controller_options": list(controller_options or []),
-              "controller_defaults": CONTROLLER_DEFAULTS, "runner": "closed_loop", "rtf": res.rtf,
+              "controller_defaults": CONTROLLER_DEFAULTS, "primitive_defaults": PRIMITIVE_DEFAULTS,
+              "runner": "closed_loop", "rtf": res.rtf,
               "ended": res.ended, "timing": res.timing, "numerics": numerics.report()}
     rec = results_record(task, robot, method, summary, seed, config)
     rec["version"] = __version__
@@ -319,7 +322,7 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         rec, m, res = _play(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
                             seed=rp.seed, time_budget=spec.time_budget, latency=spec.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=spec.ee_frame,
-                            disturbances=dict(spec.disturbances), method_options=list(spec.method_options) + added,
+                            disturbances=dict(spec.disturbances), method_options=spec.effective_method_options() + added,
                             layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)},
                             contact_frame=contact_frame, controller_options=controller_options)
     except MissingCheckpointError as exc:

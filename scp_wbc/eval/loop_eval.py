@@ -27,6 +27,13 @@ def _controller_defaults() -> int:
     return CONTROLLER_DEFAULTS
 
 
+def _primitive_defaults() -> int:
+    """Today's revision of the primitive defaults (:data:`~scp_wbc.methods.primitive.PRIMITIVE_DEFAULTS`)."""
+    from scp_wbc.methods.primitive import PRIMITIVE_DEFAULTS
+
+    return PRIMITIVE_DEFAULTS
+
+
 @dataclass
 class EvalSpec:
     """What to evaluate (names or YAML paths) and how."""
@@ -50,6 +57,15 @@ class EvalSpec:
     contact_frame: str = "tool"  # LoopConfig.contact_frame; "reference" in specs written before the key
     controller_options: list[str] = field(default_factory=list)  # KEY=VALUE of the controller block
     controller_defaults: int = field(default_factory=_controller_defaults)  # revision it ran under
+    primitive_defaults: int = field(default_factory=_primitive_defaults)  # revision of PrimitiveConfig's
+
+    def effective_method_options(self) -> list[str]:
+        """The method options that give today's code this spec's method: those that restore the
+        primitive defaults of its revision
+        (:func:`~scp_wbc.methods.primitive.primitive_defaults_options`), then its own."""
+        from scp_wbc.methods.primitive import primitive_defaults_options
+
+        return primitive_defaults_options(self.primitive_defaults, self.method) + list(self.method_options)
 
     def effective_controller_options(self) -> list[str]:
         """The controller options that give today's code this spec's controller: those that restore
@@ -61,7 +77,8 @@ class EvalSpec:
 
 #: what a spec.json written before a key ran with (how it replays and resumes)
 LEGACY_SPEC = {"method_options": [], "contact_frame": "reference",
-               "controller_options": ["normal_alignment.follow_reference=false"], "controller_defaults": 1}
+               "controller_options": ["normal_alignment.follow_reference=false"], "controller_defaults": 1,
+               "primitive_defaults": 1}
 
 
 def resolved_controller(task: str, controller_options: list[str]) -> dict[str, Any]:
@@ -74,6 +91,17 @@ def resolved_controller(task: str, controller_options: list[str]) -> dict[str, A
     return asdict(cfg)
 
 
+def resolved_method(task: str, method: str, method_options: list[str]) -> dict[str, Any] | None:
+    """The method's config (as a dict; None for a method without one) that ``task`` runs with under
+    these options."""
+    from scp_wbc.config import to_dict
+    from scp_wbc.eval.episode import method_config
+    from scp_wbc.sim.task import load_task
+
+    cfg = method_config(method, list(method_options), load_task(task))
+    return None if cfg is None else to_dict(cfg)
+
+
 _WORKER: dict[str, Any] = {}
 
 
@@ -84,7 +112,7 @@ def _setup(spec: EvalSpec) -> Any:
 
     torch.set_num_threads(1)
     return load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
-                      ee_frame=spec.ee_frame, method_options=spec.method_options)
+                      ee_frame=spec.ee_frame, method_options=spec.effective_method_options())
 
 
 def _init_worker(spec_dict: dict[str, Any], parent_pid: int | None = None) -> None:
@@ -218,6 +246,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     if spec.method in LEARNED:
         resolve_checkpoint(spec.task, spec.robot, spec.checkpoint)  # fail before creating anything
     controller = resolved_controller(spec.task, spec.effective_controller_options())  # a bad key fails here
+    method_cfg = resolved_method(spec.task, spec.method, spec.effective_method_options())
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
@@ -228,18 +257,22 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
         for key, value in LEGACY_SPEC.items():  # written before the key existed
             old.setdefault(key, value)
         keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "latency", "disturbances",
-                "method_options", "contact_frame")
+                "contact_frame")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
-        if same:  # the same controller, whichever options and defaults revision spelled it
+        if same:  # the same controller and method, whichever options and defaults revisions spelled them
             from scp_wbc.control.config import defaults_options
+            from scp_wbc.methods.primitive import primitive_defaults_options
 
             old_options = defaults_options(old["controller_defaults"]) + list(old["controller_options"])
-            same = resolved_controller(spec.task, old_options) == controller
+            old_method = primitive_defaults_options(old["primitive_defaults"], spec.method) + list(old["method_options"])
+            same = (resolved_controller(spec.task, old_options) == controller
+                    and resolved_method(spec.task, spec.method, old_method) == method_cfg)
         if not same:
             raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
                              f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
                              f"latency {old.get('latency')}, disturbances {old.get('disturbances')}, "
-                             f"method options {old.get('method_options')}, contact frame "
+                             f"method options {old.get('method_options')} on the primitive defaults of "
+                             f"revision {old.get('primitive_defaults')}, contact frame "
                              f"{old.get('contact_frame')}, controller options {old.get('controller_options')} on the "
                              f"controller defaults of revision {old.get('controller_defaults')}); "
                              "use another --out")
@@ -290,7 +323,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
               "time_budget": spec.time_budget, "latency": spec.latency, "disturbances": spec.disturbances,
               "method_options": list(spec.method_options), "contact_frame": spec.contact_frame,
               "controller_options": list(spec.controller_options),
-              "controller_defaults": spec.controller_defaults, "runner": "closed_loop",
+              "controller_defaults": spec.controller_defaults, "primitive_defaults": spec.primitive_defaults,
+              "runner": "closed_loop",
               "rtf_mean": float(np.mean(rtf)) if rtf else None}
     rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))

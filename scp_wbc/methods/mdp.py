@@ -9,10 +9,18 @@ alignment (world-frame pose tracking only).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 from scp_wbc.methods.base import Intents, Method, RobotState, Segment
 from scp_wbc.methods.primitive import PrimitiveConfig, dmp_segment
+
+
+@dataclass
+class MDPConfig:
+    """MDP's settings: how the raw intents are executed (``--method-option primitive.KEY=VALUE``)."""
+
+    primitive: PrimitiveConfig = field(default_factory=PrimitiveConfig)
 
 
 class MDPMethod(Method):

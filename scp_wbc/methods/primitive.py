@@ -11,7 +11,11 @@ capped at ``max_speed``; ``timing: constant`` traverses the path at the mean spe
 path too short for an arc-length phase (the policy asks to stay) gives a hold-and-rotate
 segment by slerp instead. Both kinds turn at most ``max_angular_speed``: the DMP segment by
 lowering the path speed where the orientation turns fast per metre of path
-(:meth:`scp_wbc.dmp.PoseDMP.plan`), the hold by stretching the waypoints' times.
+(:meth:`scp_wbc.dmp.PoseDMP.plan`), the hold by stretching the waypoints' times. The DMP
+segment also keeps the bend term of its world acceleration under ``max_accel``: it slows down
+where the path turns sharply, and a segment whose path turns back against the running velocity
+(a stroke reversal at a hand-over) starts with a slower phase so that it carries on along that
+velocity and turns over a longer distance.
 """
 
 from __future__ import annotations
@@ -34,8 +38,43 @@ class PrimitiveConfig:
     min_length: float = 2e-3  # m: shorter paths are held (slerp only)
     max_angular_speed: float | None = 1.5  # rad/s; None: the waypoints' rate, however fast
     max_path_accel: float = 1.0  # m/s^2: deceleration towards a lowered path speed
+    max_accel: float | None = 1.5  # m/s^2: bend (curvature) term of the world acceleration; None: unlimited
     dmp: dict = field(default_factory=lambda: {"alpha_z": 25.0, "alpha_x": 4.0, "n_basis": 15, "n_steps": 100,
                                                "min_radius": 0.01})
+
+    def validate(self, source: str) -> None:
+        from scp_wbc.config import ConfigError, check_range
+
+        if self.timing not in ("intents", "constant"):
+            raise ConfigError(f"{source}: key 'primitive.timing': expected 'intents' or 'constant', got {self.timing!r}")
+        for key in ("max_speed", "max_path_accel", "max_angular_speed", "max_accel"):
+            value = getattr(self, key)
+            if value is not None:
+                check_range(source, f"primitive.{key}", value, 1e-6, None)
+        check_range(source, "primitive.blend_time", self.blend_time, 0.0, None)
+        check_range(source, "primitive.min_length", self.min_length, 0.0, None)
+
+
+#: Revision of :class:`PrimitiveConfig`'s defaults. An evaluation recorded under an earlier one
+#: (its ``spec.json``) runs again with :func:`primitive_defaults_options`.
+PRIMITIVE_DEFAULTS = 2
+_DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {1: ("primitive.max_accel=null",), 2: ()}
+#: the methods that execute intents through a :class:`PrimitiveConfig` (key ``primitive``)
+PRIMITIVE_METHODS = ("scp", "mdp")
+
+
+def primitive_defaults_options(revision: int, method: str) -> list[str]:
+    """The ``KEY=VALUE`` method options that turn today's primitive defaults into those of
+    ``revision`` for ``method``: 1, before the bend limit ``max_accel``; 2, today's. Methods without
+    a primitive get none.
+
+    Raises:
+        ValueError: an unknown revision.
+    """
+    if revision not in _DEFAULTS_OPTIONS:
+        raise ValueError(f"primitive defaults revision {revision!r} is unknown; known: "
+                         f"{', '.join(map(str, sorted(_DEFAULTS_OPTIONS)))}")
+    return list(_DEFAULTS_OPTIONS[revision]) if method in PRIMITIVE_METHODS else []
 
 
 def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0: float,
@@ -80,7 +119,8 @@ def dmp_segment(times: np.ndarray, positions: np.ndarray, quats: np.ndarray, t0:
     # never run past the end of the learned path (sigma <= 1)
     end = s >= L
     profile = PathSpeedProfile(tt, np.minimum(s, L), np.where(end, 0.0, ds), np.where(end, 0.0, dds))
-    traj = dmp.plan(profile, PoseState(p0, q0, v0, w0), cfg.max_angular_speed, cfg.max_path_accel)
+    traj = dmp.plan(profile, PoseState(p0, q0, v0, w0), cfg.max_angular_speed, cfg.max_path_accel,
+                    cfg.max_accel)
     seg = Segment(t0=float(t0), dt=dt, positions=traj.position, quats=traj.quat, velocities=traj.velocity,
                   omegas=traj.angular_velocity, accels=traj.acceleration, alphas=traj.angular_acceleration)
     seg.info["dmp_length"] = L

@@ -297,24 +297,32 @@ def test_unknown_method_is_a_clear_error():
 def test_primitive_through_jittery_intents_moves_no_faster_than_max_speed():
     """Intents that hover (2 mm of jitter: a path of many near-reversals) away from the running
     reference, which is still moving: the segment goes over to them at path speed, without the
-    fast swings a cusp of the learned path would cause."""
+    fast swings a cusp of the learned path would cause. The bend limit (``max_accel``, on by
+    default) slows the many small turns: a segment ends up to 12 mm short of the last intent
+    (10 mm without it) and accelerates at a third of the unlimited figure (median of the
+    segments' peaks, 2.9 vs 8.3 m/s^2 here)."""
     from scp_wbc.methods.primitive import PrimitiveConfig, dmp_segment
 
-    rng = np.random.default_rng(0)
-    cfg = PrimitiveConfig()
     times = 0.1 * np.arange(1, 17)
-    peak = []
-    for _ in range(60):
-        centre = np.array([0.6, 0.0, 0.15]) + rng.normal(scale=0.02, size=3) * [1, 1, 0]
-        pos = centre + rng.normal(scale=2e-3, size=(16, 3))
-        p0 = centre + rng.normal(scale=0.02, size=3) * [1, 1, 0.3]
-        v0 = rng.normal(scale=0.08, size=3)
-        seg = dmp_segment(times, pos, np.tile(Q_DOWN, (16, 1)), 0.0, (p0, Q_DOWN, v0, np.zeros(3)), DT, cfg)
-        assert np.allclose(seg.positions[0], p0, atol=1e-6)
-        assert np.linalg.norm(seg.positions[-1] - pos[-1]) < 0.01
-        k = min(len(seg), 800)  # the executed part (T_a = 8 intents)
-        peak.append(np.linalg.norm(seg.velocities[:k], axis=1).max())
-    assert max(peak) < 1.1 * cfg.max_speed, max(peak)
+    acc = {}
+    for limit, end_tol in ((1.5, 0.012), (None, 0.01)):
+        rng = np.random.default_rng(0)
+        cfg = PrimitiveConfig(max_accel=limit)
+        peak, acc[limit] = [], []
+        for _ in range(60):
+            centre = np.array([0.6, 0.0, 0.15]) + rng.normal(scale=0.02, size=3) * [1, 1, 0]
+            pos = centre + rng.normal(scale=2e-3, size=(16, 3))
+            p0 = centre + rng.normal(scale=0.02, size=3) * [1, 1, 0.3]
+            v0 = rng.normal(scale=0.08, size=3)
+            seg = dmp_segment(times, pos, np.tile(Q_DOWN, (16, 1)), 0.0, (p0, Q_DOWN, v0, np.zeros(3)), DT, cfg)
+            assert np.allclose(seg.positions[0], p0, atol=1e-6)
+            assert np.allclose(seg.velocities[0], v0, atol=1e-6)  # no jump at the take-over
+            assert np.linalg.norm(seg.positions[-1] - pos[-1]) < end_tol
+            k = min(len(seg), 800)  # the executed part (T_a = 8 intents)
+            peak.append(np.linalg.norm(seg.velocities[:k], axis=1).max())
+            acc[limit].append(np.linalg.norm(seg.accels[:k], axis=1).max())
+        assert max(peak) < 1.1 * cfg.max_speed, max(peak)
+    assert np.median(acc[1.5]) < 0.5 * np.median(acc[None]), (np.median(acc[1.5]), np.median(acc[None]))
 
 
 def test_scp_keeps_wiping_intents_inside_the_demonstrated_region(plane_prior):
