@@ -38,7 +38,7 @@ class PrimitiveConfig:
     min_length: float = 2e-3  # m: shorter paths are held (slerp only)
     max_angular_speed: float | None = 1.5  # rad/s; None: the waypoints' rate, however fast
     max_path_accel: float = 1.0  # m/s^2: deceleration towards a lowered path speed
-    max_accel: float | None = 1.5  # m/s^2: bend (curvature) term of the world acceleration; None: unlimited
+    max_accel: float | None = 3.0  # m/s^2: bend (curvature) term of the world acceleration; None: unlimited
     dmp: dict = field(default_factory=lambda: {"alpha_z": 25.0, "alpha_x": 4.0, "n_basis": 15, "n_steps": 100,
                                                "min_radius": 0.01})
 

@@ -19,7 +19,7 @@ _SPEC = {"task": "whiteboard", "robot": "iiwa14", "groups": 1, "trials": 1, "see
 
 def test_each_revision_names_the_options_that_restore_it():
     assert PRIMITIVE_DEFAULTS == 2 and EvalSpec("t", "r", "m").primitive_defaults == PRIMITIVE_DEFAULTS
-    assert PrimitiveConfig().max_accel == 1.5
+    assert PrimitiveConfig().max_accel == 3.0
     for method in ("scp", "mdp"):
         assert primitive_defaults_options(1, method) == ["primitive.max_accel=null"]
         assert primitive_defaults_options(2, method) == []
@@ -36,7 +36,7 @@ def test_an_old_spec_runs_without_the_bend_limit(tmp_path, method):
     assert old.primitive_defaults == 1
     assert old.effective_method_options() == ["primitive.max_accel=null"]
     assert resolved_method("whiteboard", method, old.effective_method_options())["primitive"]["max_accel"] is None
-    assert resolved_method("whiteboard", method, [])["primitive"]["max_accel"] == 1.5
+    assert resolved_method("whiteboard", method, [])["primitive"]["max_accel"] == 3.0
     assert resolved_method("whiteboard", "dp", []) is None
 
 
