@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import os
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -180,9 +181,16 @@ def prepare_urdf(urdf_path: Path, locked: dict[str, float] | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / f"{urdf_path.stem}-{digest}.urdf"
     if not out.exists():
-        tmp = out.with_suffix(".tmp")
-        tmp.write_text('<?xml version="1.0"?>\n' + text)
-        tmp.replace(out)
+        # a temporary file of this process's own, renamed atomically: worker processes that
+        # prepare the same URDF at once each write their copy and the last rename wins
+        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{out.stem}-", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write('<?xml version="1.0"?>\n' + text)
+            os.replace(tmp, out)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
     return out
 
 
