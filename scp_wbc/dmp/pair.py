@@ -166,13 +166,17 @@ class PoseDMP:
         (many rad/m, e.g. a turn over a millimetre of travel), the path speed is
         lowered so that ``|omega| <= max_angular_speed``, with path accelerations of at most
         ``max_path_accel`` m/s^2 towards the lowered speed (:meth:`PathSpeedProfile.limited`).
-        ``max_accel`` (m/s^2, world): where the position path bends sharply (a stroke reversal,
-        a start whose velocity points away from the path), the path speed is lowered so that the
-        path's curvature term ``|d2y/dsigma2| (ds/dt / L)^2`` stays under it; when even the start
-        speed is too fast for the bend right after the start, the phase starts slower
-        (:meth:`start_rate`): ``dy0 = L v / ds(0)`` grows, the path first carries on along the
-        start velocity and turns over a longer distance, and the velocity at t = 0 is still
-        ``v``. Position and orientation stay in correspondence; a limited plan covers less path.
+        ``max_accel`` (m/s^2, world; the bend limit): where the position path bends sharply (a
+        stroke reversal, a start whose velocity points away from the path), the path speed is
+        lowered so that the path's bend term ``|d2y/dsigma2| (ds/dt / L)^2`` stays under it
+        (:meth:`_limits`, which also keeps the world speed near the profile's fastest and the
+        world tangential acceleration under ``max_path_accel`` while a mismatched start decays);
+        when even the start speed is too fast for the bend right after the start, the phase
+        starts slower (:meth:`start_rate`): ``dy0 = L v / ds(0)`` grows, the path first carries
+        on along the start velocity and turns over a longer distance, and the velocity at t = 0
+        is still ``v``. A bend too close to slow down for in time is taken above the limit
+        rather than with a jump in speed. Position and orientation stay in correspondence; a
+        limited plan covers less path.
         """
         if self.position.weights is None:
             raise DMPError("PoseDMP: fit() must be called before plan()")
@@ -271,6 +275,8 @@ class PoseDMP:
         window = max(2, int(np.ceil(5.0 / self.config.alpha_z * self.config.n_steps)) + 1)
         sig_w = min(sigma_max, window / self.config.n_steps)
         speed = float(np.linalg.norm(v0))
+        if speed < 1e-9:  # at rest: nothing to carry on along
+            return ds0
         u = v0 / speed
 
         def reachable(r: float) -> bool:
@@ -289,7 +295,7 @@ class PoseDMP:
         if reachable(ds0):
             return ds0
         budget = excursion(ds0) + speed**2 / max_accel
-        lo, hi = 1e-3, ds0  # the smallest r within the excursion budget
+        lo, hi = min(1e-3, 0.5 * ds0), ds0  # the smallest r within the excursion budget
         if excursion(lo) > budget:
             for _ in range(iterations):
                 mid = 0.5 * (lo + hi)

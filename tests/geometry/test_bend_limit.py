@@ -58,6 +58,8 @@ def test_the_start_rate_is_lowered_only_when_the_start_cannot_be_slowed_in_time(
     # a start along the path: nothing to turn, the start speed stands
     along = PoseState(start.position, Q_DOWN, np.array([-0.15, 0.0, 0.0]), np.zeros(3))
     assert dmp.start_rate(0.15, along.position, along.velocity, float(prof.s[-1]) / L, 1.5, 1.0) == 0.15
+    # at rest there is nothing to carry on along (a caller's profile may still start moving)
+    assert dmp.start_rate(0.1, start.position, np.zeros(3), float(prof.s[-1]) / L, 1.5, 1.0) == 0.1
 
 
 def test_a_straight_path_is_not_slowed_and_matches_the_unlimited_plan():
