@@ -11,8 +11,9 @@ capped at ``max_speed``; ``timing: constant`` traverses the path at the mean spe
 path too short for an arc-length phase (the policy asks to stay) gives a hold-and-rotate
 segment by slerp instead. Both kinds turn at most ``max_angular_speed``: the DMP segment by
 lowering the path speed where the orientation turns fast per metre of path
-(:meth:`scp_wbc.dmp.PoseDMP.plan`), the hold by stretching the waypoints' times. The DMP
-segment also keeps the bend term of its world acceleration under ``max_accel``: it slows down
+(:meth:`scp_wbc.dmp.PoseDMP.plan`), the hold by stretching the waypoints' times. With the bend
+limit ``max_accel`` set (off by default), the DMP segment also keeps the bend term of its world
+acceleration under it: it slows down
 where the path turns sharply, and a segment whose path turns back against the running velocity
 (a stroke reversal at a hand-over) starts with a slower phase so that it carries on along that
 velocity and turns over a longer distance.
@@ -38,7 +39,7 @@ class PrimitiveConfig:
     min_length: float = 2e-3  # m: shorter paths are held (slerp only)
     max_angular_speed: float | None = 1.5  # rad/s; None: the waypoints' rate, however fast
     max_path_accel: float = 1.0  # m/s^2: deceleration towards a lowered path speed
-    max_accel: float | None = 3.0  # m/s^2: bend (curvature) term of the world acceleration; None: unlimited
+    max_accel: float | None = None  # m/s^2: bend limit on the world acceleration (e.g. 3.0); None: off
     dmp: dict = field(default_factory=lambda: {"alpha_z": 25.0, "alpha_x": 4.0, "n_basis": 15, "n_steps": 100,
                                                "min_radius": 0.01})
 
@@ -57,15 +58,17 @@ class PrimitiveConfig:
 
 #: Revision of :class:`PrimitiveConfig`'s defaults. An evaluation recorded under an earlier one
 #: (its ``spec.json``) runs again with :func:`primitive_defaults_options`.
-PRIMITIVE_DEFAULTS = 2
-_DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {1: ("primitive.max_accel=null",), 2: ()}
+PRIMITIVE_DEFAULTS = 3
+_DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {1: ("primitive.max_accel=null",), 2: ("primitive.max_accel=3.0",),
+                                                3: ()}
 #: the methods that execute intents through a :class:`PrimitiveConfig` (key ``primitive``)
 PRIMITIVE_METHODS = ("scp", "mdp")
 
 
 def primitive_defaults_options(revision: int, method: str) -> list[str]:
     """The ``KEY=VALUE`` method options that turn today's primitive defaults into those of
-    ``revision`` for ``method``: 1, before the bend limit ``max_accel``; 2, today's. Methods without
+    ``revision`` for ``method``: 1, before the bend limit ``max_accel`` existed (as today: off);
+    2, the bend limit on at 3 m/s^2 by default; 3, today's (off unless asked for). Methods without
     a primitive get none.
 
     Raises:

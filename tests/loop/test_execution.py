@@ -65,10 +65,10 @@ def test_scp_is_smoother_than_dp(runs):
     sliding friction had smoothed its motion: SCP's mean acceleration here is 1.01 m/s^2 against
     DP's 1.60 with it, 0.85 against 1.59 without (fading it out at low sliding speed, where the
     friction flips sign, still gives 0.96: the stroke reversals are not where it comes from). The
-    primitive's bend limit (``primitive.max_accel``, 3 m/s^2 by default) takes it to 0.81 (seeds 6
-    to 8: 0.85 to 0.92 against DP's 1.49 to 1.57, and 0.96 to 1.03 without the limit), but not the
-    lift-off peaks (SCP 6.1 to 8.2 m/s^2 there). The bound on it is 0.7 x DP's; curvature stays at
-    about a third of DP's."""
+    primitive's bend limit (``primitive.max_accel``, off by default) at 3 m/s^2 takes it to 0.81
+    (seeds 6 to 8: 0.85 to 0.92 against DP's 1.49 to 1.57, and 0.96 to 1.03 without the limit),
+    but not the lift-off peaks (SCP 6.1 to 8.2 m/s^2 there). The bound on it is 0.7 x DP's;
+    curvature stays at about a third of DP's."""
     out, _ = runs
     dp, scp = out["dp"][1], out["scp"][1]
     assert np.isfinite(dp.peak_acc) and np.isfinite(scp.peak_acc)

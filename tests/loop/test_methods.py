@@ -297,16 +297,16 @@ def test_unknown_method_is_a_clear_error():
 def test_primitive_through_jittery_intents_moves_no_faster_than_max_speed():
     """Intents that hover (2 mm of jitter: a path of many near-reversals) away from the running
     reference, which is still moving: the segment goes over to them at path speed, without the
-    fast swings a cusp of the learned path would cause. The bend limit (``max_accel``, on by
-    default at 3 m/s^2) slows the many small turns: a segment ends up to 12 mm short of the last
-    intent (10 mm without it) and accelerates at about half the unlimited figure (median of the
-    segments' peaks, 4.3 vs 8.3 m/s^2 here)."""
+    fast swings a cusp of the learned path would cause. The bend limit (``max_accel``, off by
+    default; 3 m/s^2 here) slows the many small turns: a segment ends up to 12 mm short of the
+    last intent (10 mm without it) and accelerates at about half the unlimited figure (median of
+    the segments' peaks, 4.3 vs 8.3 m/s^2 here)."""
     from scp_wbc.methods.primitive import PrimitiveConfig, dmp_segment
 
     times = 0.1 * np.arange(1, 17)
     acc = {}
-    default = PrimitiveConfig().max_accel
-    for limit, end_tol in ((default, 0.012), (None, 0.01)):
+    limited = 3.0
+    for limit, end_tol in ((limited, 0.012), (None, 0.01)):
         rng = np.random.default_rng(0)
         cfg = PrimitiveConfig(max_accel=limit)
         peak, acc[limit] = [], []
@@ -323,7 +323,7 @@ def test_primitive_through_jittery_intents_moves_no_faster_than_max_speed():
             peak.append(np.linalg.norm(seg.velocities[:k], axis=1).max())
             acc[limit].append(np.linalg.norm(seg.accels[:k], axis=1).max())
         assert max(peak) < 1.1 * cfg.max_speed, max(peak)
-    assert np.median(acc[default]) < 0.6 * np.median(acc[None]), (np.median(acc[default]), np.median(acc[None]))
+    assert np.median(acc[limited]) < 0.6 * np.median(acc[None]), (np.median(acc[limited]), np.median(acc[None]))
 
 
 def test_scp_keeps_wiping_intents_inside_the_demonstrated_region(plane_prior):
