@@ -206,11 +206,11 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     from scp_wbc import __version__, numerics
     from scp_wbc.control.config import CONTROLLER_DEFAULTS
     from scp_wbc.eval.commands import results_record
-    from scp_wbc.methods.primitive import PRIMITIVE_DEFAULTS
     from scp_wbc.eval.episode import load_setup, run_trial
     from scp_wbc.eval.loop_viewer import LoopViewer
     from scp_wbc.eval.metrics import aggregate, trial_metrics
     from scp_wbc.eval.runner import Disturbances, LoopConfig
+    from scp_wbc.methods.primitive import PRIMITIVE_DEFAULTS
 
     setup = load_setup(task, robot, method, checkpoint=checkpoint, demos=demos, ee_frame=ee_frame,
                        method_options=method_options or ())
