@@ -13,10 +13,9 @@ segment by slerp instead. Both kinds turn at most ``max_angular_speed``: the DMP
 lowering the path speed where the orientation turns fast per metre of path
 (:meth:`scp_wbc.dmp.PoseDMP.plan`), the hold by stretching the waypoints' times. With the bend
 limit ``max_accel`` set (off by default), the DMP segment also keeps the bend term of its world
-acceleration under it: it slows down
-where the path turns sharply, and a segment whose path turns back against the running velocity
-(a stroke reversal at a hand-over) starts with a slower phase so that it carries on along that
-velocity and turns over a longer distance.
+acceleration under it: it slows down where the path turns sharply, and a segment whose path
+turns back against the running velocity (a stroke reversal at a hand-over) starts with a slower
+phase so that it carries on along that velocity and turns over a longer distance.
 """
 
 from __future__ import annotations

@@ -187,6 +187,7 @@ def prepare_urdf(urdf_path: Path, locked: dict[str, float] | None = None,
         try:
             with os.fdopen(fd, "w") as f:
                 f.write('<?xml version="1.0"?>\n' + text)
+            os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; the copy is as readable as before
             os.replace(tmp, out)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

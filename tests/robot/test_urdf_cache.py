@@ -35,3 +35,4 @@ def test_concurrent_preparations_of_one_urdf_all_succeed(tmp_path):
         assert len(set(out)) == 1 and len(out) == 8
         assert ET.parse(out[0]).getroot().tag == "robot"
         assert sorted(p.name for p in cache.iterdir()) == [out[0].name]
+        assert out[0].stat().st_mode & 0o044 == 0o044  # readable by group and others, as before
