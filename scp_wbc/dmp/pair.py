@@ -31,7 +31,6 @@ acceleration is continuous as well.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +39,7 @@ from scp_wbc import quaternion as Q
 from scp_wbc.dmp.arc_length import ArcLengthDMP, arc_length_grid, check_points, sample_in_time
 from scp_wbc.dmp.geodesic import GeodesicQuaternionDMP, sample_quat_in_time
 from scp_wbc.dmp.phase import DMPConfig, DMPError
-from scp_wbc.dmp.profile import PathSpeedProfile
+from scp_wbc.dmp.profile import PathSpeedProfile, braking_limit
 
 
 @dataclass
@@ -281,11 +280,7 @@ class PoseDMP:
 
         def reachable(r: float) -> bool:
             v, acc = self._limits(sig_w, y0, self.length * v0 / r, max_accel, max_path_accel, np.inf)
-            v, acc = v[:window], acc[: window - 1]
-            lim = float(v[-1])
-            for j in range(len(v) - 2, -1, -1):
-                lim = min(float(v[j]), math.sqrt(lim * lim + 2.0 * h * float(acc[j])))
-            return lim >= r
+            return float(braking_limit(v[:window], h, acc[: window - 1])[0]) >= r
 
         def excursion(r: float) -> float:  # m the path goes along v0 beyond the start
             y = self.position.rollout_phase(min(sigma_max, 4 * window / self.config.n_steps), y0,

@@ -10,6 +10,28 @@ import numpy as np
 from scp_wbc.dmp.phase import DMPError
 
 
+def _interval_accel(max_accel: float | np.ndarray, n_points: int, h: float) -> np.ndarray:
+    """``max_accel`` (scalar or one per grid interval) as one value per interval of ``n_points``."""
+    n_int = max(n_points - 1, 1)
+    acc = np.asarray(max_accel, float)
+    acc = np.full(n_int, float(acc)) if acc.ndim == 0 else acc
+    if h <= 0 or acc.shape != (n_int,) or not np.all(acc > 0):
+        raise DMPError(f"speed limit: need grid step > 0 and max_accel > 0, a scalar or one per grid "
+                       f"interval ({n_int}); got h = {h}, max_accel of shape {acc.shape}, min {acc.min():g}")
+    return acc
+
+
+def braking_limit(v_cap: np.ndarray, h: float, max_accel: float | np.ndarray) -> np.ndarray:
+    """The speed cap (m/s per grid point, step ``h`` m) lowered so that every later value can be
+    met by slowing down at most ``max_accel`` m/s^2 (a scalar or one per grid interval): the
+    backward pass of :meth:`PathSpeedProfile.limited`."""
+    v = np.maximum(np.asarray(v_cap, float), 0.0).copy()
+    two_ah = (2.0 * h * _interval_accel(max_accel, len(v), h)).tolist()
+    for j in range(len(v) - 2, -1, -1):
+        v[j] = min(v[j], math.sqrt(v[j + 1] ** 2 + two_ah[j]))
+    return v
+
+
 @dataclass
 class PathSpeedProfile:
     """Timing law on a path: times ``t`` (T,) s, path length ``s`` (T,) (m for positions),
@@ -67,16 +89,8 @@ class PathSpeedProfile:
         speed is ``min(ds(t), limit(s(t)))``, integrated from ``s[0]``; unlimited samples keep
         their ``dds``. The profile keeps its times, so a limited one ends earlier on the path.
         """
-        v = np.maximum(np.asarray(v_cap, float), 0.0).copy()
-        n_int = max(len(v) - 1, 1)
-        acc = np.asarray(max_accel, float)
-        acc = np.full(n_int, float(acc)) if acc.ndim == 0 else acc
-        if h <= 0 or acc.shape != (n_int,) or not np.all(acc > 0):
-            raise DMPError(f"speed limit: need grid step > 0 and max_accel > 0, a scalar or one per grid "
-                           f"interval ({n_int}); got h = {h}, max_accel of shape {acc.shape}, min {acc.min():g}")
-        two_ah = (2.0 * h * acc).tolist()
-        for j in range(len(v) - 2, -1, -1):
-            v[j] = min(v[j], math.sqrt(v[j + 1] ** 2 + two_ah[j]))
+        v = braking_limit(v_cap, h, max_accel)
+        two_ah = (2.0 * h * _interval_accel(max_accel, len(v), h)).tolist()
         for j in range(1, len(v)):
             v[j] = min(v[j], math.sqrt(v[j - 1] ** 2 + two_ah[j - 1]))
         n = len(self.t)

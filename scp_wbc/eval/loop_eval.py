@@ -253,20 +253,14 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     spec_path = out / "spec.json"
     spec_json = json.loads(json.dumps(asdict(spec), default=float))  # as it reads back from disk
     if spec_path.is_file():
-        old = json.loads(spec_path.read_text())
-        for key, value in LEGACY_SPEC.items():  # written before the key existed
-            old.setdefault(key, value)
+        prev = load_spec(out)  # keys written before they existed take the values they ran with
+        old = json.loads(json.dumps(asdict(prev), default=float))
         keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "latency", "disturbances",
                 "contact_frame")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
         if same:  # the same controller and method, whichever options and defaults revisions spelled them
-            from scp_wbc.control.config import defaults_options
-            from scp_wbc.methods.primitive import primitive_defaults_options
-
-            old_options = defaults_options(old["controller_defaults"]) + list(old["controller_options"])
-            old_method = primitive_defaults_options(old["primitive_defaults"], spec.method) + list(old["method_options"])
-            same = (resolved_controller(spec.task, old_options) == controller
-                    and resolved_method(spec.task, spec.method, old_method) == method_cfg)
+            same = (resolved_controller(spec.task, prev.effective_controller_options()) == controller
+                    and resolved_method(spec.task, spec.method, prev.effective_method_options()) == method_cfg)
         if not same:
             raise ValueError(f"{out} holds another evaluation ({old.get('method')} on {old.get('task')}/"
                              f"{old.get('robot')}, seed {old.get('seed')}, time budget {old.get('time_budget')}, "
