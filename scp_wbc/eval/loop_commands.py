@@ -249,6 +249,9 @@ def _print_metrics(rec: dict[str, Any], m: Any, res: Any, out: Path, replay: boo
           f"{left} stain cells left of {res.stains.n_initial}), wipes/cell {_f(m.wipe_times)}, "
           f"SAE {_f(m.sae_pos_mm)} mm / {_f(m.sae_ori_deg)} deg, peak acc {_f(m.peak_acc)} m/s^2, "
           f"peak force {_f(m.peak_force)} N, unsafe events {m.unsafe_events}")
+    if res.residue:
+        shown = ", ".join(f"{v['camera']} {v['in_crop']} px" for v in res.residue)
+        print(f"the stain left, as the policy's cameras showed it at the end (inside its crop): {shown}")
     pol = res.timing.get("policy")
     extra = f", policy {pol['mean_ms']:.0f} ms/inference" if pol else ""
     print(f"real-time factor {res.rtf:.2f}{extra}")

@@ -254,9 +254,21 @@ class TrialMetrics:
     cells_initial: int | None = None
     cells_left: int | None = None
     failure: str | None = None
+    residue_px: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def residue_pixels(log: RunLog) -> int | None:
+    """Pixels of the policy's camera images (inside its centre crop) that showed the stain a
+    failed trial left, at its end: the largest over the cameras (:mod:`scp_wbc.eval.residue`);
+    None when the trial left nothing or the log does not record it (a method without cameras,
+    an older log)."""
+    views = log.meta.get("residue_views")
+    if not views or success(log):
+        return None
+    return int(max(int(v.get("in_crop", v["pixels"])) for v in views))
 
 
 def trial_metrics(log: RunLog) -> TrialMetrics:
@@ -272,7 +284,18 @@ def trial_metrics(log: RunLog) -> TrialMetrics:
         curvature_mean=float(k.mean()) if k.size else float("nan"),
         curvature_p95=float(np.percentile(k, 95)) if k.size else float("nan"),
         contact_loss=contact_loss_fraction(log), peak_force=peak_force(log), unsafe_events=len(log.events),
-        cells_initial=out.cells_initial, cells_left=out.cells_left, failure=out.failure)
+        cells_initial=out.cells_initial, cells_left=out.cells_left, failure=out.failure,
+        residue_px=residue_pixels(log))
+
+
+def residue_unseen(trials: Sequence[Any]) -> int | None:
+    """How many failed trials (records with ``success``, ``cells_left`` and ``residue_px``) left a
+    residue that no policy camera showed at the end; None unless every trial that left cells
+    recorded ``residue_px`` (a trial failed clean, by an unsafe event, has nothing to show)."""
+    failed = [m for m in trials if not m.success and getattr(m, "cells_left", None) != 0]
+    if any(getattr(m, "residue_px", None) is None for m in failed):
+        return None
+    return int(sum(int(m.residue_px) == 0 for m in failed))
 
 
 def _nanmean(xs: Sequence[float]) -> float | None:
@@ -287,7 +310,9 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
     ``success_mean`` / ``success_std``: mean and std over groups of the per-group success rate;
     ``awt``: mean wipe times over successful trials (``None`` if none); SAE means are over all
     trials' in-contact means; ``peak_acc`` the mean over trials of each trial's peak;
-    ``failures``, ``cells_left_median``, ``cleaned_fraction``: see :func:`failure_summary`.
+    ``failures``, ``cells_left_median``, ``cleaned_fraction``: see :func:`failure_summary`;
+    ``residue_unseen``: failed trials whose residue no policy camera showed at the end
+    (``residue_px == 0``), None unless every failed trial recorded it.
     """
     rates = [float(np.mean([m.success for m in g])) for g in groups if len(g)]
     flat = [m for g in groups for m in g]
@@ -304,6 +329,7 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
         "clean_time": _nanmean([m.clean_time for m in flat if m.success]),
         "unsafe_events": int(sum(m.unsafe_events for m in flat)),
         **failure_summary(flat),
+        "residue_unseen": residue_unseen(flat),
         "trials": len(flat),
         "groups": len(rates),
     }

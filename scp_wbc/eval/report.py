@@ -13,7 +13,9 @@ record, or, for an evaluation written before the record carried them, from its r
 every trial has one. The aim row (:mod:`scp_wbc.eval.aim`) says how close the policy's
 intents, and the tool in contact, came to the cells a failed trial left: more than the tool's
 half-width means it never went there; the next row, how many of the cells left had been wiped
-with some of the valid passes their stain needs (stubborn stains need two).
+with some of the valid passes their stain needs (stubborn stains need two); the last, how many
+failed trials left a residue that no camera of the policy showed inside its crop at the end
+(:mod:`scp_wbc.eval.residue`; recorded by evaluations since it existed).
 
 Figures (PNG, matplotlib Agg), as the paper's Figs. 7-8: for each task, the position and
 orientation SAE during contact and the acceleration and curvature profiles of the tool path,
@@ -139,6 +141,21 @@ def failure_stats(d: Path, r: dict[str, Any]) -> tuple[float | None, dict[str, i
     return s["cleaned_fraction"], s["failures"], s["cells_left_median"]
 
 
+def residue_stats(d: Path) -> tuple[int, int, float | None]:
+    """(failed trials whose residue no policy camera showed at the end, failed trials that record
+    it, their median ``residue_px``) from ``d/trials.jsonl`` (:mod:`scp_wbc.eval.residue`)."""
+    f = d / "trials.jsonl"
+    px = []
+    for line in f.read_text().splitlines() if f.is_file() else []:
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if not r.get("success") and r.get("residue_px") is not None:
+            px.append(int(r["residue_px"]))
+    return sum(p == 0 for p in px), len(px), (float(np.median(px)) if px else None)
+
+
 @dataclass
 class AimStats:
     """Where the failed trials of one evaluation left their stains (from the run logs that record it).
@@ -214,7 +231,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     head = "| | " + " | ".join(f"**{LABELS.get(m, m)}**" if m == "scp" else LABELS.get(m, m) for m in methods) + " |"
     sep = "|---|" + "---|" * len(methods)
     succ, awt, sp, so, acc, uns, n, fc, sd = [], [], [], [], [], [], [], [], []
-    cleaned, modes, left, aim, part = [], [], [], [], []
+    cleaned, modes, left, aim, part, unseen = [], [], [], [], [], []
     depth = pressed_depth(task.split(" ")[0])
     for m in methods:
         d, r = rows[m]
@@ -237,6 +254,8 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
         a = aim_stats(d, task.split(" ")[0], logs)
         aim.append("--" if a.aim_mm is None else f"{a.aim_mm:.0f} / {_num(a.contact_mm, 0)} ({a.trials})")
         part.append(_num(None if a.part_wiped is None else 100.0 * a.part_wiped, 0))
+        k, rec, med_px = residue_stats(d)
+        unseen.append(f"{k} of {rec} ({med_px:.0f} px)" if rec else "--")
     lines = [f"### {task}", "", head, sep,
              "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
              "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
@@ -253,6 +272,8 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "median of the failed trials with the data (count)) | "
              + " | ".join(aim) + " |",
              "| cells left that had some but not all of their passes (%) | " + " | ".join(part) + " |",
+             "| failed trials whose residue the policy's cameras did not show at the end (of those "
+             "that record it; median px showing it) | " + " | ".join(unseen) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)
 

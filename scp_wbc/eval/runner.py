@@ -254,6 +254,7 @@ class EpisodeResult:
     surface: Any = None
     time_budget: float = 0.0
     ended: str = ""
+    residue: list[dict[str, Any]] | None = None
 
     @property
     def rtf(self) -> float:
@@ -283,6 +284,8 @@ def to_run_log(result: "EpisodeResult", extra_meta: dict[str, Any] | None = None
             "n_strokes": result.n_strokes, "disturbances": result.disturbances, "timing": result.timing,
             "segments": lg.segments, "loop_events": lg.events, "fallback_ticks": lg.fallback_ticks,
             **stains_left(st)}
+    if result.residue is not None:
+        meta["residue_views"] = result.residue
     if extra_meta:
         meta.update(extra_meta)
 
@@ -609,13 +612,36 @@ class ClosedLoop:
         unsafe = [e.to_json() for e in safety.events]
         sim_time = (k + 1) * dt
         log.events.append({"t": sim_time, "event": f"end:{ended}"})
+        residue = self._residue(stains) if not stains.clean else None
         if self.viewer is not None:
             self.viewer.finish(self, stains, sim_time)
         return EpisodeResult(task=task.name, robot=self.robot.name, method=method.name, seed=seed, log=log,
                              stains=stains, sim_time=sim_time, wall_time=time.perf_counter() - wall0,
                              timing=timer.summary(), clean=bool(stains.clean), unsafe_events=unsafe,
                              n_strokes=segmenter.count, disturbances=self.dist.as_dict(), surface=surface,
-                             time_budget=budget, ended=ended)
+                             time_budget=budget, ended=ended, residue=residue)
+
+    def _residue(self, stains: Any) -> list[dict[str, Any]] | None:
+        """What the policy's cameras show of the stain left, at the last state
+        (:func:`scp_wbc.eval.residue.residue_views`); None for a method that renders nothing."""
+        from scp_wbc.eval.residue import residue_views
+
+        if not (self.method.uses_policy and self.loop.render):
+            return None
+        self._drawer.draw()
+        views = residue_views(self.plant, self.plant.stain_texture(), self.plant.base_texture(), self.cameras(),
+                              crop=self._policy_crop())
+        return [v.to_json() for v in views]
+
+    def _policy_crop(self) -> tuple[int, int] | None:
+        """The policy's centre crop in rendered pixels (its ``encoder.crop`` scaled from its
+        ``encoder.image_size`` to the render size); None for a policy without one."""
+        enc = getattr(getattr(self.policy, "cfg", None), "encoder", None)
+        if enc is None or getattr(enc, "crop", None) is None:
+            return None
+        h, w = self._render_size or tuple(self.task.cameras.size)
+        (ih, iw), (ch, cw) = enc.image_size, enc.crop
+        return int(round(ch * h / ih)), int(round(cw * w / iw))
 
     def _infer(self, obs_hist: list[Any], t: float, k: int, timer: StageTimer, seed: int) -> tuple[Any, int]:
         """Policy inference + the method's planning; returns (segment, activation tick).

@@ -77,6 +77,8 @@ def test_eval_closed_loop_resumes_and_reports(tmp_path):
     assert gap.endswith("(2)") and float(gap.split()[0]) > 0 and gap.split()[1] == "/"
     part = next(line for line in md.splitlines() if line.startswith("| cells left that had some"))
     assert 0.0 <= float(part.split("|")[2]) <= 100.0
+    unseen = next(line for line in md.splitlines() if line.startswith("| failed trials whose residue"))
+    assert unseen.split("|")[2].strip() == "--"  # the operator renders no camera images
     for name in ("fig_sae_whiteboard.png", "fig_acc_whiteboard.png"):
         assert (rep / name).stat().st_size > 5_000
 
@@ -178,6 +180,9 @@ def test_demo_runs_and_says_what_it_ran(tmp_path, capsys):
 
     if not default_checkpoint("windscreen", "iiwa14").is_file():
         assert "scripted operator" in out
+    else:  # 0.5 s leave the glass stained: what the policy's cameras (wrist, side) showed of it
+        line = next(x for x in out.splitlines() if x.startswith("the stain left, as the policy's cameras"))
+        assert "wrist " in line and "side " in line and line.endswith(" px")
     assert (tmp_path / "demo" / "replay.html").is_file()
     assert "replay: " in out
     # the inference latency is fixed in simulated time, so the demo is the same episode anywhere

@@ -115,6 +115,14 @@ def test_method_runs_within_limits(pipeline, method):
         assert np.allclose(np.diff(starts), 0.8, atol=1.5e-3)  # T_a = 8 policy steps per segment
     if method == "scp":
         assert "mapping" in result.timing and "dmp_fit" in result.timing
+    # what the policy's camera showed of the stain left at the end (2.5 s: the board is not clean)
+    assert not result.clean
+    if method == "expert":
+        assert "residue_views" not in log.meta and m.residue_px is None  # it renders nothing
+    else:
+        (view,) = log.meta["residue_views"]
+        assert view["camera"] == CAM and 0 <= view["in_crop"] <= view["pixels"] <= SIZE[0] * SIZE[1]
+        assert m.residue_px == view["in_crop"]
 
 
 def test_expert_cleans_a_stain_in_closed_loop(pipeline):
