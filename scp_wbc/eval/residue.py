@@ -131,3 +131,21 @@ def log_residue_views(log: Any, cameras: Sequence[str], plant: Any = None,
     shown = plant.stain_texture()
     plant.set_stain_texture(before)
     return residue_views(plant, shown, plant.base_texture(), cameras, visible_delta, crop), plant
+
+
+def intent_shift(policy: Any, history: dict[str, Any], images_a: dict[str, np.ndarray],
+                 images_b: dict[str, np.ndarray], seeds: Sequence[int] = (0, 1, 2, 3)) -> float:
+    """How far (m) the policy's intents move between two sets of images, all else equal.
+
+    ``history``: the proprioception of ``policy.predict``'s dict form (``tool_pos``, ``tool_quat``,
+    ``joint_pos``, ``force_est``: (T, .) arrays); ``images_a`` / ``images_b``: {camera: (T, H, W, 3)
+    uint8}. Both are predicted with the same noise seeds; returns the mean over the seeds of the
+    mean distance between the two predictions' positions. Near 0: the policy did not react to
+    what differs between the images (a residue it does not take in).
+    """
+    shifts = []
+    for s in seeds:
+        a = policy.predict({**history, "images": images_a}, seed=int(s)).positions
+        b = policy.predict({**history, "images": images_b}, seed=int(s)).positions
+        shifts.append(float(np.linalg.norm(np.asarray(a) - np.asarray(b), axis=1).mean()))
+    return float(np.mean(shifts))

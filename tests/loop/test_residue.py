@@ -141,3 +141,17 @@ def test_the_report_counts_them_from_the_trial_records(tmp_path):
     (tmp_path / "trials.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n{broken\n")
     assert residue_stats(tmp_path) == (1, 3, 7.0)
     assert residue_stats(tmp_path / "none") == (0, 0, None)
+
+
+def test_intent_shift_compares_two_image_sets_under_the_same_noise():
+    from scp_wbc.eval.residue import intent_shift
+
+    class Looks:  # intents 1 mm per unit of mean brightness, plus noise fixed by the seed
+        def predict(self, obs, seed=None):
+            noise = np.random.default_rng(seed).normal(size=(16, 3))
+            return SimpleNamespace(positions=noise + 1e-3 * float(obs["images"]["side"].mean()) * np.ones((16, 3)))
+
+    hist = {"tool_pos": np.zeros((2, 3))}
+    dark, bright = {"side": np.zeros((2, 4, 4, 3), np.uint8)}, {"side": np.full((2, 4, 4, 3), 10, np.uint8)}
+    assert intent_shift(Looks(), hist, dark, dark) == 0.0  # same images, same seeds: no shift
+    assert intent_shift(Looks(), hist, bright, dark, seeds=(0, 5)) == pytest.approx(0.01 * np.sqrt(3))
