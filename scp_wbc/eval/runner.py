@@ -440,7 +440,7 @@ class ClosedLoop:
             progress: Callable[[float], None] | None = None) -> EpisodeResult:
         """Play one episode on the stain field ``stains`` (reset here); returns the result."""
         from scp_wbc.control.reference import ContactFrame, Reference
-        from scp_wbc.expert.episode import StainDrawer, start_configuration
+        from scp_wbc.expert.episode import StainDrawer
         from scp_wbc.sim.stains import SafetyMonitor, StrokeSegmenter
 
         loop = self.loop
@@ -458,12 +458,15 @@ class ClosedLoop:
         policy_every = max(1, int(round(1.0 / (loop.policy_hz * dt))))
         record_every = max(1, int(round(1.0 / (record_hz * dt))))
         stain_every = max(1, int(loop.stain_every))
+        start_event = None
         if q0 is None:
-            q0 = start_configuration(self.robot, self.world_task, seed=0)
+            q0, start_event = self.start_configuration()
         plant.reset(q0)
         ctrl.reset(q0)
         timer = StageTimer()
         log = EpisodeLog()
+        if start_event:
+            log.events.append({"t": 0.0, "event": start_event})
         self._force_est = 0.0
         self._contact_points: list[np.ndarray] = []
         self._drawer = StainDrawer(plant, stains, task.stains.color)
@@ -620,6 +623,30 @@ class ClosedLoop:
                              timing=timer.summary(), clean=bool(stains.clean), unsafe_events=unsafe,
                              n_strokes=segmenter.count, disturbances=self.dist.as_dict(), surface=surface,
                              time_budget=budget, ended=ended, residue=residue)
+
+    def start_configuration(self) -> tuple[np.ndarray, str | None]:
+        """Where an episode starts (rad): the demonstrations' start, above the task's own surface.
+
+        A moved surface does not move the robot's start, as a robot starts from its usual pose
+        whatever the world did (the approach IK of a surface tilted by half a degree may land on
+        the arm's mirrored solution, a start the policy never saw). Only when that start would
+        leave the tool less than half the approach height above the moved surface does the
+        episode start above the moved one instead; the second value then names that
+        (``start:moved_approach``, a log event), else it is None.
+        """
+        from scp_wbc.expert.episode import start_configuration
+
+        q0 = start_configuration(self.robot, self.task, seed=0)
+        if not self.dist.moves_surface:
+            return q0, None
+        from scp_wbc.sim.tools import mount_tool
+
+        mount_tool(self.robot, self.task.tool)
+        p = self.robot.frame_pose(q0)[:3, 3]
+        d = float(np.asarray(self.world_task.make_surface(self.robot.base_pose).project(p)[2]))
+        if d >= 0.5 * float(getattr(getattr(self.task, "approach", None), "height", 0.05)):
+            return q0, None
+        return start_configuration(self.robot, self.world_task, seed=0), "start:moved_approach"
 
     def _residue(self, stains: Any) -> list[dict[str, Any]] | None:
         """What the policy's cameras show of the stain left, at the last state

@@ -171,6 +171,40 @@ def test_displaced_surface_and_push_reach_the_plant():
     assert t_off - t_on == pytest.approx(0.2, abs=2e-3)
 
 
+def test_a_moved_surface_does_not_move_the_start():
+    from scp_wbc.eval.runner import ClosedLoop, Disturbances, LoopConfig, displaced_task, to_run_log
+    from scp_wbc.expert.episode import start_configuration
+    from scp_wbc.methods import make_method
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.stains import StainField
+    from scp_wbc.sim.task import load_task
+
+    task = load_task("whiteboard")
+    robot = load_robot("iiwa14")
+
+    def loop(**dist):
+        return ClosedLoop(task, robot, make_method("expert"), loop=LoopConfig(time_budget=0.02),
+                          disturbances=Disturbances(**dist))
+
+    q_nom, ev = loop().start_configuration()
+    assert ev is None
+    q_moved, ev = loop(surface_offset=0.005, surface_tilt_deg=2.0).start_configuration()
+    np.testing.assert_array_equal(q_moved, q_nom)
+    assert ev is None
+    # the approach IK above the tilted board alone lands on the arm's mirrored solution
+    q_w = start_configuration(robot, displaced_task(task, Disturbances(surface_offset=0.005, surface_tilt_deg=2.0)))
+    assert np.sign(q_w[0]) != np.sign(q_nom[0]) and abs(q_w[0] + q_nom[0]) < 0.1
+    # a board raised 4 cm would leave the tool 1 cm above it: the start is above the moved board
+    far = loop(surface_offset=0.04)
+    q_far, ev = far.start_configuration()
+    assert ev == "start:moved_approach"
+    p = robot.frame_pose(q_far)[:3, 3]
+    assert float(np.asarray(far.world_task.make_surface().project(p)[2])) == pytest.approx(0.05, abs=2e-3)
+    res = far.run(StainField.from_spec(task.stains, task.surface.size, 0), seed=0)
+    np.testing.assert_allclose(res.log.q[0], q_far, atol=1e-3)
+    assert {"t": 0.0, "event": "start:moved_approach"} in to_run_log(res).meta["loop_events"]
+
+
 def test_demo_runs_and_says_what_it_ran(tmp_path, capsys):
     rc = main(["demo", "--time-budget", "0.5", "--out", str(tmp_path / "demo")])
     out = capsys.readouterr().out
