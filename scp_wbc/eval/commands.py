@@ -45,7 +45,7 @@ def results_record(task_arg: str, robot_arg: str, method: str, summary: dict[str
     rec.update({k: summary.get(k) for k in ("success_mean", "success_std", "awt", "sae_pos_mm", "sae_ori_deg",
                                            "peak_acc", "unsafe_events", "trials")})
     rec.update({k: summary.get(k) for k in ("groups", "contact_loss", "curvature_mean", "peak_force", "clean_time")})
-    rec.update({k: summary.get(k) for k in ("failures", "cells_left_median", "cleaned_fraction")})
+    rec.update({k: summary.get(k) for k in ("failures", "cells_left_median", "cleaned_fraction", "residue_unseen")})
     rec.update({"seed": int(seed), "config": config, "version": __version__})
     return rec
 

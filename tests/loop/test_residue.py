@@ -155,3 +155,19 @@ def test_intent_shift_compares_two_image_sets_under_the_same_noise():
     dark, bright = {"side": np.zeros((2, 4, 4, 3), np.uint8)}, {"side": np.full((2, 4, 4, 3), 10, np.uint8)}
     assert intent_shift(Looks(), hist, dark, dark) == 0.0  # same images, same seeds: no shift
     assert intent_shift(Looks(), hist, bright, dark, seeds=(0, 5)) == pytest.approx(0.01 * np.sqrt(3))
+
+
+def test_the_evaluation_record_carries_the_count():
+    from scp_wbc.eval.commands import results_record
+    from scp_wbc.eval.metrics import TrialMetrics, aggregate
+
+    def trial(success, left, px):
+        return TrialMetrics(success=success, wipe_times=None, clean_time=None, sae_pos_mm=1.0, sae_pos_max_mm=1.0,
+                            sae_ori_deg=1.0, sae_ori_max_deg=1.0, peak_acc=1.0, mean_acc=1.0, curvature_mean=1.0,
+                            curvature_p95=1.0, contact_loss=0.0, peak_force=1.0, unsafe_events=0,
+                            cells_initial=100, cells_left=left, failure="" if success else "stalled_off_surface",
+                            residue_px=px)
+
+    summary = aggregate([[trial(True, 0, None), trial(False, 3, 0)], [trial(False, 9, 0), trial(False, 50, 40)]])
+    assert summary["residue_unseen"] == 2
+    assert results_record("whiteboard", "iiwa14", "scp", summary, 0, {})["residue_unseen"] == 2
