@@ -636,12 +636,9 @@ class ClosedLoop:
         """
         from scp_wbc.expert.episode import start_configuration
 
-        q0 = start_configuration(self.robot, self.task, seed=0)
+        q0 = start_configuration(self.robot, self.task, seed=0)  # mounts the task's tool
         if not self.dist.moves_surface:
             return q0, None
-        from scp_wbc.sim.tools import mount_tool
-
-        mount_tool(self.robot, self.task.tool)
         p = self.robot.frame_pose(q0)[:3, 3]
         d = float(np.asarray(self.world_task.make_surface(self.robot.base_pose).project(p)[2]))
         if d >= 0.5 * float(getattr(getattr(self.task, "approach", None), "height", 0.05)):
