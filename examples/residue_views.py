@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from scp_wbc.eval.log import RunLog
-from scp_wbc.eval.residue import dirty_mask, intent_shift, log_residue_views, seen
+from scp_wbc.eval.residue import dirty_mask, intent_shift, log_residue_views, log_stain_field, seen
 
 
 def _images(plant, task, field, mask, cameras):
@@ -35,12 +35,11 @@ def _images(plant, task, field, mask, cameras):
 
 def _response(policy, plant, log) -> tuple[float, float]:
     """(intent shift with the residue, with the whole layout), m, at the log's last state."""
-    from scp_wbc.sim.stains import StainField, layout_from_json
     from scp_wbc.sim.task import load_task
 
     task = load_task(log.meta["task"])
     cams = list(policy.shape_meta.cameras)
-    field = StainField(layout_from_json(log.meta["layout"]), plant.surface.size, task.stains.cell_size)
+    field = log_stain_field(log, task)
     whole = field.dirty.copy()
     left = dirty_mask(field.xs, field.ys, log.meta["cells_left_xy"], field.cell_size)
     before = plant.stain_texture()

@@ -98,6 +98,14 @@ def seen(views: Sequence[ResidueView]) -> bool:
     return any(v.in_crop > 0 for v in views)
 
 
+def log_stain_field(log: Any, task: Any) -> Any:
+    """The :class:`~scp_wbc.sim.stains.StainField` of a run log's layout (``meta["layout"]``) on
+    ``task``'s surface, as it was at the start (every cell of the layout stained)."""
+    from scp_wbc.sim.stains import StainField, layout_from_json
+
+    return StainField(layout_from_json(log.meta["layout"]), task.surface.size, task.stains.cell_size)
+
+
 def log_residue_views(log: Any, cameras: Sequence[str], plant: Any = None,
                       visible_delta: int = VISIBLE_DELTA, crop: tuple[int, int] | None = None
                       ) -> tuple[list[ResidueView], Any]:
@@ -111,7 +119,6 @@ def log_residue_views(log: Any, cameras: Sequence[str], plant: Any = None,
     from scp_wbc.eval.runner import Disturbances, displaced_task
     from scp_wbc.expert.episode import StainDrawer, prepare_robot_and_plant
     from scp_wbc.robot.model import load_robot
-    from scp_wbc.sim.stains import StainField, layout_from_json
     from scp_wbc.sim.task import load_task
     from scp_wbc.sim.tools import mount_tool
 
@@ -123,7 +130,7 @@ def log_residue_views(log: Any, cameras: Sequence[str], plant: Any = None,
         robot = load_robot(m["robot"])
         mount_tool(robot, task.tool)
         plant = prepare_robot_and_plant(robot, displaced_task(task, dist), seed=0)
-    field = StainField(layout_from_json(m["layout"]), plant.surface.size, task.stains.cell_size)
+    field = log_stain_field(log, task)
     field.dirty = dirty_mask(field.xs, field.ys, m.get("cells_left_xy") or [], field.cell_size)
     plant.reset(np.asarray(log.q[-1], float))
     before = plant.stain_texture()
