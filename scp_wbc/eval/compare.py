@@ -152,6 +152,12 @@ def _same_trials_specs(a: str | Path, b: str | Path) -> tuple[dict[str, Any], di
     return spec_a, spec_b
 
 
+def check_same_trials(a: str | Path, b: str | Path) -> None:
+    """Raise :class:`CompareError` unless evaluation directories ``a`` and ``b`` hold the same trials
+    (same task, robot, seed and time budget; see :func:`compare_evaluations`)."""
+    _same_trials_specs(a, b)
+
+
 def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
     """Compare evaluation directory ``b`` against ``a`` on the trials both hold.
 

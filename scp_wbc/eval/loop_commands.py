@@ -157,6 +157,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--json", action="store_true", help="print one JSON object instead")
     c.set_defaults(func=_compare)
 
+    rb = sub.add_parser(
+        "robustness", help="each method's trials in each world (as demonstrated, moved, noise, push), per task",
+        description="Reads the evaluation directories at or below the given ones (spec.json, trials.jsonl) and "
+                    "prints, per task, a table with one row per world (the spec's disturbances) and one column per "
+                    "method variant (method with its method and controller options): trials cleaned, trials "
+                    "with an unsafe event and stained cells left, all on the trials every evaluation of the task "
+                    "holds, and for a disturbed row the trials gained and lost against the same column as "
+                    "demonstrated with an exact sign test.")
+    rb.add_argument("dirs", nargs="+", metavar="DIR", help="evaluation directories (searched recursively)")
+    rb.add_argument("--out", default=None, help="also write the markdown to this file")
+    rb.add_argument("--json", action="store_true", help="print one JSON object instead of markdown")
+    rb.set_defaults(func=_robustness)
+
     pr = sub.add_parser(
         "prior", help="fit SCP's surface model and force reference from demonstrations, beside a checkpoint",
         description="Fits the surface encoding S(u, v) and the orientation prior on the in-contact tool poses of "
@@ -386,6 +399,18 @@ def _compare(args: argparse.Namespace) -> int:
     print("\n\n".join(format_comparison(c, args.a, b) for c, b in zip(cs, others)))
     print()
     print(format_overlap(o, dirs))
+    return 0
+
+
+def _robustness(args: argparse.Namespace) -> int:
+    from scp_wbc.eval.robustness import find_evaluations, robustness_markdown, robustness_matrices
+
+    matrices = robustness_matrices(find_evaluations(args.dirs))
+    md = robustness_markdown(matrices)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(md)
+    print(json.dumps({"tasks": [m.to_dict() for m in matrices]}) if args.json else md)
     return 0
 
 

@@ -221,14 +221,31 @@ def _num(v: Any, digits: int = 2) -> str:
     return "--" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{digits}f}"
 
 
+def _base(m: str) -> str:
+    return m.split(" ")[0]
+
+
+def _label(m: str) -> str:
+    """Column label of a method key: ``scp`` -> ``SCP``, ``scp reregister=false`` -> ``SCP reregister=false``."""
+    base, _, rest = m.partition(" ")
+    return " ".join(x for x in (LABELS.get(base, base), rest) if x)
+
+
+def method_key(r: dict[str, Any]) -> str:
+    """A record's column: its method, followed by the method and controller options it ran with."""
+    cfg = r.get("config") or {}
+    opts = list(cfg.get("method_options") or []) + list(cfg.get("controller_options") or [])
+    return " ".join([str(r.get("method", "?")), *map(str, opts)])
+
+
 def _sorted_methods(methods: list[str]) -> list[str]:
-    return sorted(methods, key=lambda m: (METHOD_ORDER.index(m) if m in METHOD_ORDER else 99, m))
+    return sorted(methods, key=lambda m: (METHOD_ORDER.index(_base(m)) if _base(m) in METHOD_ORDER else 99, m))
 
 
 def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     """Markdown table of one task (columns: methods)."""
     methods = _sorted_methods(list(rows))
-    head = "| | " + " | ".join(f"**{LABELS.get(m, m)}**" if m == "scp" else LABELS.get(m, m) for m in methods) + " |"
+    head = "| | " + " | ".join(f"**{_label(m)}**" if m == "scp" else _label(m) for m in methods) + " |"
     sep = "|---|" + "---|" * len(methods)
     succ, awt, sp, so, acc, uns, n, fc, sd = [], [], [], [], [], [], [], [], []
     cleaned, modes, left, aim, part, unseen = [], [], [], [], [], []
@@ -385,8 +402,8 @@ def plot_task(task: str, grid: np.ndarray, curves: dict[str, dict[str, np.ndarra
             for m in _sorted_methods(list(curves)):
                 c = curves[m]
                 mu, sd = c[key + "_mean"], c[key + "_std"]
-                col = COLORS.get(m)
-                ax.plot(grid, mu, color=col, lw=1.4, label=f"{LABELS.get(m, m)} (n={counts[m]})")
+                col = COLORS.get(m)  # a variant (method with options) takes the next colour of the cycle
+                ax.plot(grid, mu, color=col, lw=1.4, label=f"{_label(m)} (n={counts[m]})")
                 ax.fill_between(grid, mu - sd, mu + sd, color=col, alpha=0.18, lw=0)
             ax.set_xlabel("time since first contact (s)")
             ax.set_ylabel(yl)
@@ -415,7 +432,10 @@ def write_report(dirs: list[Path], out: Path) -> list[Path]:
         dist = (r.get("config") or {}).get("disturbances") or {}
         if dist:
             key += " [" + ", ".join(f"{k}={v}" for k, v in sorted(dist.items())) + "]"
-        by_task[key][r.get("method", "?")] = (d, r)
+        m = method_key(r)
+        if m in by_task[key]:
+            raise ValueError(f"{key}, {_label(m)}: two evaluations ({by_task[key][m][0]} and {d}); give one of them")
+        by_task[key][m] = (d, r)
     tasks = sorted(by_task, key=lambda t: (TASK_ORDER.index(t.split(" ")[0]) if t.split(" ")[0] in TASK_ORDER
                                            else 99, t))
     written: list[Path] = []

@@ -12,7 +12,8 @@ from scp_wbc.cli import main
 def test_help_lists_every_subcommand(capsys):
     assert main([]) == 0
     out = capsys.readouterr().out
-    for cmd in ("robots", "tasks", "demos", "train", "eval", "run", "demo", "report", "prior", "bench"):
+    for cmd in ("robots", "tasks", "demos", "train", "eval", "run", "demo", "report", "compare", "robustness", "prior",
+                "bench"):
         assert cmd in out
 
 

@@ -1,0 +1,144 @@
+"""scp-wbc robustness: each method variant's trials in each world, on the trials all share."""
+
+import json
+
+import pytest
+
+from scp_wbc.cli import main
+from scp_wbc.eval.compare import CompareError, sign_test
+from scp_wbc.eval.robustness import (AS_DEMONSTRATED, find_evaluations, robustness_markdown, robustness_matrices,
+                                     variant_label, world_label)
+
+SPEC = {"task": "windscreen", "robot": "iiwa14", "method": "scp", "seed": 0, "time_budget": None,
+        "latency": 0.05, "groups": 5, "trials": 2, "method_options": [], "controller_options": [],
+        "contact_frame": "tool", "checkpoint": "checkpoints/windscreen-iiwa14.pt", "disturbances": {}}
+MOVED = {"surface_offset": 0.005, "surface_tilt_deg": 2.0}
+NOISE_PUSH = {"torque_noise_std": 0.5, "push_force": [0.0, 20.0, 0.0]}
+
+
+def _write(d, successes, cells=None, unsafe=(), **spec):
+    """An evaluation directory whose trial (g, k) succeeded where ``successes[(g, k)]``."""
+    d.mkdir(parents=True)
+    (d / "spec.json").write_text(json.dumps(dict(SPEC, **spec)))
+    lines = []
+    for (g, k), ok in successes.items():
+        left = 0 if ok else (cells or {}).get((g, k), 5)
+        lines.append(json.dumps({"group": g, "trial": k, "success": ok, "cells_left": left,
+                                 "unsafe_events": int((g, k) in unsafe)}))
+    (d / "trials.jsonl").write_text("\n".join(lines) + "\n")
+
+
+def _trials(pattern, groups=2, trials=2):
+    """{(g, k): bool} from a string of 0/1 over groups x trials, row-major."""
+    keys = [(g, k) for g in range(groups) for k in range(trials)]
+    return {key: c == "1" for key, c in zip(keys, pattern)}
+
+
+def test_world_and_variant_labels():
+    assert world_label({}) == AS_DEMONSTRATED
+    assert world_label(MOVED) == "moved 5 mm + tilted 2 deg"
+    assert world_label(NOISE_PUSH) == "torque noise 0.5 N m + push (0, 20, 0) N"
+    assert world_label({"surface_shift": [0.0, 0.01, 0.0], "gravity": 1}) == "shifted (0, 10, 0) mm + gravity=1"
+    assert variant_label(SPEC) == "SCP"
+    assert variant_label(dict(SPEC, method_options=["reregister=false"])) == "SCP reregister=false"
+    assert variant_label(dict(SPEC, method="acp", checkpoint="other/ws.pt", contact_frame="reference")) \
+        == "ACP contact_frame=reference checkpoint=ws.pt"
+
+
+def test_cells_count_the_common_trials_and_compare_with_the_same_variant_as_demonstrated(tmp_path):
+    # SCP as demonstrated ran 3 trials per group; every other evaluation 2: the cells use those 4
+    _write(tmp_path / "scp", _trials("110100", trials=3))  # (0,0) (0,1) ok, (0,2) fails, (1,0) ok, (1,1) (1,2) fail
+    _write(tmp_path / "scp-moved", _trials("0111"), cells={(0, 0): 40}, disturbances=MOVED)
+    _write(tmp_path / "scp-noreg-moved", _trials("1111"), disturbances=MOVED, method_options=["reregister=false"])
+    _write(tmp_path / "acp", _trials("0010"), unsafe={(0, 0), (1, 1)}, method="acp")
+    _write(tmp_path / "acp-push", _trials("0000"), disturbances=NOISE_PUSH, method="acp")
+    (m,) = robustness_matrices(find_evaluations([tmp_path]))
+    assert m.task == "windscreen" and m.keys == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    assert m.worlds == [AS_DEMONSTRATED, "moved 5 mm + tilted 2 deg", "torque noise 0.5 N m + push (0, 20, 0) N"]
+    assert m.variants == ["ACP", "SCP", "SCP reregister=false"]
+    base = m.cells[(AS_DEMONSTRATED, "SCP")]
+    assert (base.cleaned, base.trials, base.cells_left, base.gained, base.p_value) == (3, 4, 5, None, None)
+    moved = m.cells[("moved 5 mm + tilted 2 deg", "SCP")]
+    # SCP: 1110 as demonstrated -> 0111 moved: (0,0) lost, (1,1) gained
+    assert (moved.cleaned, moved.gained, moved.lost, moved.cells_left) == (3, 1, 1, 40)
+    assert moved.p_value == sign_test(1, 1)
+    acp = m.cells[(AS_DEMONSTRATED, "ACP")]
+    assert (acp.cleaned, acp.unsafe, acp.cells_left) == (1, 2, 15)
+    push = m.cells[("torque noise 0.5 N m + push (0, 20, 0) N", "ACP")]
+    assert (push.cleaned, push.gained, push.lost) == (0, 0, 1)
+    # the variant never run as demonstrated has no comparison
+    noreg = m.cells[("moved 5 mm + tilted 2 deg", "SCP reregister=false")]
+    assert (noreg.cleaned, noreg.gained, noreg.lost) == (4, None, None)
+    assert (AS_DEMONSTRATED, "SCP reregister=false") not in m.cells
+    md = robustness_markdown([m])
+    assert "### windscreen (4 trials)" in md
+    assert "| moved 5 mm + tilted 2 deg | -- | 3 [40] (+1 / -1, p = 1.00) | 4 [0] |" in md
+    assert "| as demonstrated | 1, 2 unsafe [15] | 3 [5] | -- |" in md
+
+
+def test_tasks_get_their_own_tables_in_task_order(tmp_path):
+    _write(tmp_path / "w", _trials("1111"))
+    _write(tmp_path / "b", _trials("10"), task="whiteboard", checkpoint="checkpoints/whiteboard-iiwa14.pt",
+           trials=1)
+    ms = robustness_matrices(find_evaluations([tmp_path / "w", tmp_path / "b"]))
+    assert [(m.task, len(m.keys), m.variants) for m in ms] == [("whiteboard", 2, ["SCP"]), ("windscreen", 4, ["SCP"])]
+
+
+def test_ambiguous_or_unrelated_evaluations_are_refused(tmp_path):
+    _write(tmp_path / "a", _trials("1111"))
+    _write(tmp_path / "b", _trials("0000"))
+    with pytest.raises(CompareError, match="two evaluations"):
+        robustness_matrices(find_evaluations([tmp_path]))
+    _write(tmp_path / "seed1", _trials("0000"), seed=1, disturbances=MOVED)
+    with pytest.raises(CompareError, match="seed"):
+        robustness_matrices(find_evaluations([tmp_path / "a", tmp_path / "seed1"]))
+    _write(tmp_path / "late", {(4, 0): True}, disturbances=MOVED)
+    with pytest.raises(CompareError, match="no trial in common"):
+        robustness_matrices(find_evaluations([tmp_path / "a", tmp_path / "late"]))
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "spec.json").write_text(json.dumps(SPEC))
+    with pytest.raises(CompareError, match="trials.jsonl"):
+        find_evaluations([tmp_path / "empty"])
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "spec.json").write_text("{not json")
+    with pytest.raises(CompareError, match="not valid JSON"):
+        find_evaluations([tmp_path / "bad"])
+    (tmp_path / "none").mkdir()
+    with pytest.raises(FileNotFoundError, match="no evaluation"):
+        find_evaluations([tmp_path / "none"])
+
+
+def test_cli_writes_markdown_and_json(tmp_path, capsys):
+    _write(tmp_path / "e" / "scp", _trials("1011"))
+    _write(tmp_path / "e" / "scp-moved", _trials("0011"), disturbances=MOVED)
+    out = tmp_path / "report" / "robustness.md"
+    assert main(["robustness", str(tmp_path / "e"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| moved 5 mm + tilted 2 deg | 2 [10] (+0 / -1, p = 1.00) |" in printed
+    assert out.read_text() in printed
+    assert main(["robustness", str(tmp_path / "e"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    (task,) = data["tasks"]
+    cells = {c["world"]: c for c in task["cells"]}
+    assert cells["moved 5 mm + tilted 2 deg"]["lost"] == 1 and cells[AS_DEMONSTRATED]["cleaned"] == 3
+    assert main(["robustness", str(tmp_path / "missing")]) == 2
+
+
+def test_report_gives_a_method_run_with_options_its_own_column(tmp_path, capsys):
+    def rec(options, success):
+        return {"task": "windscreen", "robot": "iiwa14", "method": "scp", "success_mean": success,
+                "success_std": 0.0, "trials": 2, "config": {"method_options": options, "disturbances": {}}}
+
+    for name, options, success in (("scp", [], 0.5), ("noreg", ["reregister=false"], 1.0)):
+        (tmp_path / "e" / name).mkdir(parents=True)
+        (tmp_path / "e" / name / "results.json").write_text(json.dumps([rec(options, success)]))
+    assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r")]) == 0
+    table = (tmp_path / "r" / "table_windscreen.md").read_text().splitlines()
+    assert table[2] == "| | **SCP** | SCP reregister=false |"
+    assert table[4] == "| Succ $\\uparrow$ | 0.50 $\\pm$ 0.00 | 1.00 $\\pm$ 0.00 |"
+    # the same column twice is refused, not one of them silently dropped
+    (tmp_path / "e" / "again").mkdir()
+    (tmp_path / "e" / "again" / "results.json").write_text(json.dumps([rec([], 0.0)]))
+    capsys.readouterr()
+    assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r2")]) == 2
+    assert "two evaluations" in capsys.readouterr().err
