@@ -15,12 +15,15 @@ disturbance cost and gave (exact sign test, :func:`~scp_wbc.eval.compare.sign_te
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+import logging
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from scp_wbc.eval.compare import CompareError, check_same_trials, load_trials, sign_test
 from scp_wbc.eval.report import LABELS, METHOD_ORDER, TASK_ORDER
+
+log = logging.getLogger(__name__)
 
 #: The world of the demonstrations.
 AS_DEMONSTRATED = "as demonstrated"
@@ -72,20 +75,27 @@ class Evaluation:
     trials: dict[tuple[int, int], dict[str, Any]]
 
 
+def read_spec(directory: str | Path) -> dict[str, Any]:
+    """``spec.json`` of an evaluation directory as ``eval`` would resume it
+    (:func:`~scp_wbc.eval.loop_eval.load_spec`); :class:`~scp_wbc.eval.compare.CompareError`
+    when it is missing or unreadable."""
+    from scp_wbc.eval.loop_eval import load_spec
+
+    d = Path(directory)
+    try:
+        return asdict(load_spec(d))
+    except json.JSONDecodeError as exc:
+        raise CompareError(f"{d / 'spec.json'}: not valid JSON ({exc})") from None
+    except (FileNotFoundError, TypeError, ValueError) as exc:
+        raise CompareError(f"{d}: not an evaluation directory of scp-wbc eval ({exc})") from None
+
+
 def load_evaluation(directory: str | Path) -> Evaluation:
     """Read ``spec.json`` and ``trials.jsonl`` of an evaluation directory.
 
     Raises :class:`~scp_wbc.eval.compare.CompareError` when either is missing or unreadable."""
     d = Path(directory)
-    spec_path = d / "spec.json"
-    if not spec_path.is_file():
-        raise CompareError(f"{d}: no spec.json (not a closed-loop evaluation directory of scp-wbc eval)")
-    try:
-        spec = json.loads(spec_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CompareError(f"{spec_path}: not valid JSON ({exc})") from None
-    if not isinstance(spec, dict) or "task" not in spec or "method" not in spec:
-        raise CompareError(f"{spec_path}: not an evaluation spec (no task or method)")
+    spec = read_spec(d)
     trials = load_trials(d)
     if not trials:
         raise CompareError(f"{d}/trials.jsonl: no finished trial")
@@ -94,15 +104,29 @@ def load_evaluation(directory: str | Path) -> Evaluation:
                       trials)
 
 
+def load_trials_if_any(directory: Path) -> bool:
+    """Whether ``directory/trials.jsonl`` holds at least one finished trial."""
+    from scp_wbc.eval.loop_eval import read_trials
+
+    return bool(read_trials(Path(directory) / "trials.jsonl"))
+
+
 def find_evaluations(dirs: list[str | Path]) -> list[Evaluation]:
-    """Every evaluation (a directory holding ``spec.json``) at or below ``dirs``."""
+    """Every evaluation (a directory holding ``spec.json``) at or below ``dirs``; one that has
+    not finished a trial yet (no ``trials.jsonl``, or an empty one: still starting) is left out
+    with a warning, any other unreadable one is an error."""
     found: list[Evaluation] = []
     for root in dirs:
         root = Path(root)
         if not root.exists():
             raise FileNotFoundError(f"{root}: no such directory")
         specs = [root / "spec.json"] if (root / "spec.json").is_file() else sorted(root.rglob("spec.json"))
-        found.extend(load_evaluation(s.parent) for s in specs)
+        for s in specs:
+            if not load_trials_if_any(s.parent):
+                read_spec(s.parent)  # a broken spec is an error all the same
+                log.warning("%s: no finished trial yet, left out", s.parent)
+                continue
+            found.append(load_evaluation(s.parent))
     if not found:
         raise FileNotFoundError(f"no evaluation (spec.json) below {', '.join(str(d) for d in dirs)}")
     return found

@@ -1,13 +1,14 @@
 """scp-wbc robustness: each method variant's trials in each world, on the trials all share."""
 
 import json
+import logging
 
 import pytest
 
 from scp_wbc.cli import main
 from scp_wbc.eval.compare import CompareError, sign_test
-from scp_wbc.eval.robustness import (AS_DEMONSTRATED, find_evaluations, robustness_markdown, robustness_matrices,
-                                     variant_label, world_label)
+from scp_wbc.eval.robustness import (AS_DEMONSTRATED, find_evaluations, load_evaluation, robustness_markdown,
+                                     robustness_matrices, variant_label, world_label)
 
 SPEC = {"task": "windscreen", "robot": "iiwa14", "method": "scp", "seed": 0, "time_budget": None,
         "latency": 0.05, "groups": 5, "trials": 2, "method_options": [], "controller_options": [],
@@ -84,7 +85,7 @@ def test_tasks_get_their_own_tables_in_task_order(tmp_path):
     assert [(m.task, len(m.keys), m.variants) for m in ms] == [("whiteboard", 2, ["SCP"]), ("windscreen", 4, ["SCP"])]
 
 
-def test_ambiguous_or_unrelated_evaluations_are_refused(tmp_path):
+def test_ambiguous_or_unrelated_evaluations_are_refused(tmp_path, caplog):
     _write(tmp_path / "a", _trials("1111"))
     _write(tmp_path / "b", _trials("0000"))
     with pytest.raises(CompareError, match="two evaluations"):
@@ -98,6 +99,12 @@ def test_ambiguous_or_unrelated_evaluations_are_refused(tmp_path):
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "spec.json").write_text(json.dumps(SPEC))
     with pytest.raises(CompareError, match="trials.jsonl"):
+        load_evaluation(tmp_path / "empty")
+    # an evaluation still starting is left out of a search, with a warning
+    with caplog.at_level(logging.WARNING, logger="scp_wbc.eval.robustness"):
+        assert [e.path for e in find_evaluations([tmp_path / "a", tmp_path / "empty"])] == [tmp_path / "a"]
+    assert "no finished trial yet" in caplog.text
+    with pytest.raises(FileNotFoundError, match="no evaluation"):
         find_evaluations([tmp_path / "empty"])
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "spec.json").write_text("{not json")
