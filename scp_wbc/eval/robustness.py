@@ -104,7 +104,7 @@ def load_evaluation(directory: str | Path) -> Evaluation:
                       trials)
 
 
-def load_trials_if_any(directory: Path) -> bool:
+def has_finished_trial(directory: Path) -> bool:
     """Whether ``directory/trials.jsonl`` holds at least one finished trial."""
     from scp_wbc.eval.loop_eval import read_trials
 
@@ -122,7 +122,7 @@ def find_evaluations(dirs: list[str | Path]) -> list[Evaluation]:
             raise FileNotFoundError(f"{root}: no such directory")
         specs = [root / "spec.json"] if (root / "spec.json").is_file() else sorted(root.rglob("spec.json"))
         for s in specs:
-            if not load_trials_if_any(s.parent):
+            if not has_finished_trial(s.parent):
                 read_spec(s.parent)  # a broken spec is an error all the same
                 log.warning("%s: no finished trial yet, left out", s.parent)
                 continue
