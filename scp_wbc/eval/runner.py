@@ -423,7 +423,7 @@ class ClosedLoop:
             self._drawer.draw()
             images = {c: self.plant.render(c) for c in self.cameras()}
         timer.add("render", time.perf_counter() - t0)
-        T = self.plant.tool_pose()
+        T = self.method.observed_tool_pose(self.plant.tool_pose())
         return Observation(images=images, tool_pos=T[:3, 3].copy(), tool_quat=qt.quat_from_matrix(T[:3, :3]),
                            joint_pos=self.plant.q.copy(), force_est=float(self._force_est))
 

@@ -243,6 +243,10 @@ class Method(abc.ABC):
         seg = self.active_segment(t)
         return seg.command(t)
 
+    def observed_tool_pose(self, pose: np.ndarray) -> np.ndarray:
+        """The measured tool pose (4, 4, world) as the policy is to observe it (as measured here)."""
+        return pose
+
     def controller_overrides(self) -> dict[str, Any]:
         """Changes to the task's controller block for this method (nested dict, e.g. force off)."""
         return {}

@@ -85,6 +85,7 @@ class SCPConfig:
     force_ref: float | None = None  # N; None: from the demonstrations
     reregister: bool = True
     reregister_min_points: int = 30
+    observe_registered: bool = False  # the policy sees the tool pose taken back by the correction onto S
     max_correction: float = 0.03  # m, largest offset accepted from re-registration
     max_depth: float | None = None  # m below S the reference may reach; None: from the tool's compliance
     touch_force: float = 1.0  # N, estimated normal force above which the tool counts as touching
@@ -149,6 +150,36 @@ class SurfaceCorrection:
         n2 = normals - b * fr.axes[:, 0][None] - c * fr.axes[:, 1][None]
         n2 /= np.linalg.norm(n2, axis=1, keepdims=True)
         return points + off[:, None] * normals, n2
+
+    def to_model(self, model: Any, pose: np.ndarray) -> np.ndarray:
+        """A pose (4, 4, world) on the corrected surface taken back onto S as demonstrated:
+        moved by ``-(a + b x + c y)`` along S's normal under it and turned by the rotation that
+        takes the corrected normal back onto S's. Identity while the correction is zero."""
+        pose = np.asarray(pose, float)
+        if not np.any(self.coef):
+            return pose.copy()
+        a, b, c = self.coef
+        p = pose[:3, 3]
+        n = np.asarray(model.project(p[None]).normal, float).reshape(3)
+        xy = self._xy(model, p[None])[0]
+        fr = model.frame
+        n2 = n - b * fr.axes[:, 0] - c * fr.axes[:, 1]
+        n2 /= np.linalg.norm(n2)
+        out = pose.copy()
+        out[:3, 3] = p - (a + b * xy[0] + c * xy[1]) * n
+        out[:3, :3] = _rotation_between(n2, n) @ pose[:3, :3]
+        return out
+
+
+def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3, 3) taking unit vector ``u`` onto unit vector ``v`` (not opposite)."""
+    axis = np.cross(u, v)
+    s, c = float(np.linalg.norm(axis)), float(np.clip(u @ v, -1.0, 1.0))
+    if s < 1e-12:
+        return np.eye(3)
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
 _DEFAULT_DEPTH = 0.006  # m, depth limit below S when the tool's compliance is unknown
@@ -540,6 +571,15 @@ class SCPMethod(Method):
         if abs(corr.coef[0]) <= cfg.max_correction:
             self.correction = corr
             self._n_reg = len(pts)
+
+    def observed_tool_pose(self, pose: np.ndarray) -> np.ndarray:
+        """With ``observe_registered``, the tool pose taken back by the surface correction onto S
+        as demonstrated (:meth:`SurfaceCorrection.to_model`): on a moved surface the policy then
+        sees the tool where the demonstrations had it relative to the surface, not 2 deg and a
+        few mm off every pose it was trained on."""
+        if not self.config.observe_registered:
+            return pose
+        return self.correction.to_model(self.surface, pose)
 
     # ------------------------------------------------------------------ planning
     def plan(self, intents: Intents, robot_state: RobotState, t: float) -> Segment:

@@ -262,6 +262,48 @@ def test_scp_reregisters_a_displaced_surface(plane_prior):
     assert seg.info["correction"][0] == pytest.approx(0.004, abs=3e-4)
 
 
+def test_scp_can_show_the_policy_the_tool_pose_as_on_the_demonstrated_surface(plane_prior):
+    """A plane raised 5 mm and tilted 2 deg about x: once re-registered, a tool pose lying on it
+    (on its normal) is observed where it would lie on the demonstrated plane, with the tool axis
+    on that plane's normal; without ``observe_registered`` the policy sees the pose as measured."""
+    from scp_wbc.methods.scp import SCPConfig
+
+    tilt = np.tan(np.radians(2.0))
+    rng = np.random.default_rng(4)
+    xy = np.column_stack([rng.uniform(-0.08, 0.08, 80), rng.uniform(-0.08, 0.08, 80)])
+    touched = np.column_stack([0.5 + xy[:, 0], xy[:, 1], 0.155 + tilt * xy[:, 1]])
+    n_moved = np.array([0.0, -tilt, 1.0]) / np.hypot(tilt, 1.0)
+    pose = np.eye(4)
+    pose[:3, 3] = [0.52, 0.06, 0.155 + tilt * 0.06]
+    R_tool = qt.quat_to_matrix(Q_DOWN)
+    axis = np.cross(np.array([0.0, 0.0, 1.0]), n_moved)
+    pose[:3, :3] = qt.quat_to_matrix(qt.quat_from_rotvec(axis / np.linalg.norm(axis) * np.arcsin(np.linalg.norm(axis)))) @ R_tool
+    for observe in (True, False):
+        m = make_method("scp", prior=plane_prior, config=SCPConfig(observe_registered=observe))
+        rs = _state((0.5, 0.0, 0.155))
+        m.reset(None, rs, 0.0)
+        np.testing.assert_array_equal(m.observed_tool_pose(pose), pose)  # nothing fitted yet
+        rs.contact_points = touched
+        m.plan(_line_intents(z=0.157), rs, 0.05)
+        a, b, c = m.correction.coef
+        assert a == pytest.approx(0.005, abs=5e-4) and abs(c if abs(c) > abs(b) else b) > 0.5 * tilt
+        seen = m.observed_tool_pose(pose)
+        if not observe:
+            np.testing.assert_array_equal(seen, pose)
+            continue
+        assert abs(seen[2, 3] - 0.15) < 1.5e-3  # back on the demonstrated plane, within the ridge's shrinkage
+        np.testing.assert_allclose(seen[:2, 3], pose[:2, 3], atol=1e-3)
+        # the tool axis, 2 deg off the demonstrated normal, is now off it by what the fitted tilt
+        # leaves (the ridge shrinks the slope a little): the angle between the moved plane's
+        # normal and the corrected model's
+        fr = m.surface.frame
+        n_fit = np.array([0.0, 0.0, 1.0]) - b * fr.axes[:, 0] - c * fr.axes[:, 1]
+        left = np.degrees(np.arccos(np.clip(n_fit @ n_moved / np.linalg.norm(n_fit), -1, 1)))
+        seen_tilt = np.degrees(np.arccos(np.clip(-seen[2, 2], -1, 1)))
+        assert seen_tilt == pytest.approx(left, abs=0.05) and seen_tilt < 1.0
+        np.testing.assert_allclose(seen[:3, :3] @ seen[:3, :3].T, np.eye(3), atol=1e-9)
+
+
 def test_acp_uses_predicted_stiffness_and_virtual_target():
     m = make_method("acp")
     rs = _state((0.5, 0.0, 0.15))
