@@ -54,7 +54,9 @@ Re-registration (robustness to a moved surface): with ``reregister`` on, the con
 the tool actually touched (estimated from the tool pose while the estimated normal force is
 above 1 N) re-fit a rigid correction of S, an offset along the normal plus a small tilt, by
 least squares on their signed distances to S (:class:`SurfaceCorrection`); the correction
-is applied to every later segment.
+is applied to every later segment. The tool then follows the moved surface, tilt included,
+while the policy was trained on poses on S: with ``observe_registered`` the runner gives the
+policy the tool pose taken back by the correction onto S (:meth:`SCP.observed_tool_pose`).
 """
 
 from __future__ import annotations

@@ -253,3 +253,25 @@ def test_bad_method_option_is_one_line_exit_2(option, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--method-option" in err[0]
     assert not out.exists()  # rejected before anything is loaded or written
+
+
+def test_the_policy_observes_the_tool_pose_its_method_hands_it():
+    """The runner builds the policy's observation from ``Method.observed_tool_pose`` (SCP's
+    ``observe_registered`` takes the pose back onto the demonstrated surface there)."""
+    from scp_wbc.eval.runner import ClosedLoop, LoopConfig, StageTimer
+    from scp_wbc.methods import make_method
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.task import load_task
+
+    method = make_method("dp")
+    lift = np.eye(4)
+    lift[:3, 3] = [0.0, 0.0, 0.01]
+    method.observed_tool_pose = lambda pose: lift @ pose
+    cl = ClosedLoop(load_task("whiteboard"), load_robot("iiwa14"), method, policy=object(),
+                    loop=LoopConfig(time_budget=0.1, render=False))
+    cl._build(0)
+    cl._force_est = 0.0
+    obs = cl._observe(StageTimer(), None)
+    measured = cl.plant.tool_pose()
+    np.testing.assert_allclose(obs.tool_pos, measured[:3, 3] + [0.0, 0.0, 0.01], atol=1e-12)
+    np.testing.assert_array_equal(obs.joint_pos, cl.plant.q)
