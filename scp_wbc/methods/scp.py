@@ -56,7 +56,7 @@ above 1 N) re-fit a rigid correction of S, an offset along the normal plus a sma
 least squares on their signed distances to S (:class:`SurfaceCorrection`); the correction
 is applied to every later segment. The tool then follows the moved surface, tilt included,
 while the policy was trained on poses on S: with ``observe_registered`` the runner gives the
-policy the tool pose taken back by the correction onto S (:meth:`SCP.observed_tool_pose`).
+policy the tool pose taken back by the correction onto S (:meth:`SCPMethod.observed_tool_pose`).
 """
 
 from __future__ import annotations
@@ -176,12 +176,10 @@ class SurfaceCorrection:
 def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The smallest rotation (3, 3) taking unit vector ``u`` onto unit vector ``v`` (not opposite)."""
     axis = np.cross(u, v)
-    s, c = float(np.linalg.norm(axis)), float(np.clip(u @ v, -1.0, 1.0))
+    s = float(np.linalg.norm(axis))
     if s < 1e-12:
         return np.eye(3)
-    k = axis / s
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    return qt.quat_to_matrix(qt.quat_from_rotvec(axis / s * np.arctan2(s, float(u @ v))))
 
 
 _DEFAULT_DEPTH = 0.006  # m, depth limit below S when the tool's compliance is unknown
