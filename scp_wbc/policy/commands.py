@@ -65,6 +65,9 @@ def _train(args: argparse.Namespace) -> int:
             if "swap_images_err_mm" in ol:
                 print(f"  with another sample's images: {ol['swap_images_err_mm']:.1f} mm, with another sample's "
                       f"proprioception: {ol['swap_proprio_err_mm']:.1f} mm")
+            if "tilt_shift_mm" in ol:
+                print(f"  the prediction moves {ol['tilt_shift_mm']:.1f} mm with the observed tool tilted "
+                      f"{ol['tilt_deg']:g} deg")
         if res.plot:
             print(f"loss curve: {res.plot}")
     return 0

@@ -122,6 +122,14 @@ class TrainConfig:
     dimension, to the normalised proprioception (range [-1, 1]) of each training sample; 0 = off.
     It blurs the motion the two observed poses encode more than where the tool is, so the policy
     leans more on its cameras. Validation and inference see the proprioception as it is.
+
+    ``tilt_noise_deg``: std (deg, per world axis) of a random rotation that turns the observed
+    tool orientation (``tool_rot6d``, before normalisation) of each training sample, the same
+    rotation at every observation step; the action targets are left as demonstrated. Where the
+    demonstrations hardly vary in orientation (a flat board), the normaliser stretches that
+    variation over [-1, 1], and a tool tilted by a few degrees (a moved surface, re-registration)
+    is then far outside everything the policy saw; this teaches it to predict the same motion.
+    0 = off; a policy without ``tool_rot6d`` in its proprioception ignores it.
     """
 
     steps: int = 2000
@@ -139,6 +147,7 @@ class TrainConfig:
     ckpt_every: int = 500
     grad_clip: float = 0.0
     proprio_noise: float = 0.0  # see the class docstring
+    tilt_noise_deg: float = 0.0  # see the class docstring
 
     def validate(self, source: str) -> None:
         check_range(source, "train.steps", self.steps, 1, None)
@@ -147,6 +156,7 @@ class TrainConfig:
         check_range(source, "train.val_fraction", self.val_fraction, 0.0, 0.9)
         check_range(source, "train.ema_max_decay", self.ema_max_decay, 0.0, 1.0)
         check_range(source, "train.proprio_noise", self.proprio_noise, 0.0, 1.0)
+        check_range(source, "train.tilt_noise_deg", self.tilt_noise_deg, 0.0, 30.0)
 
 
 @dataclass

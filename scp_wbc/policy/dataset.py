@@ -61,10 +61,22 @@ class ShapeMeta:
     n_joints: int
     image_hz: float
 
+    def _sizes(self) -> dict[str, int]:
+        return {"tool_pos": 3, "tool_rot6d": 6, "joint_pos": self.n_joints, "force_est": 1}
+
     @property
     def proprio_dim(self) -> int:
-        sizes = {"tool_pos": 3, "tool_rot6d": 6, "joint_pos": self.n_joints, "force_est": 1}
+        sizes = self._sizes()
         return sum(sizes[k] for k in self.proprio_keys)
+
+    def proprio_slice(self, key: str) -> slice | None:
+        """Columns of ``key`` in the proprioceptive vector; None when the policy does not observe it."""
+        start, sizes = 0, self._sizes()
+        for k in self.proprio_keys:
+            if k == key:
+                return slice(start, start + sizes[k])
+            start += sizes[k]
+        return None
 
     def to_dict(self) -> dict:
         return {"cameras": list(self.cameras), "proprio_keys": list(self.proprio_keys),

@@ -32,6 +32,28 @@ from scp_wbc.policy.unet1d import ConditionalUnet1D
 numerics.configure_torch(torch)  # portable numerics: no oneDNN convolutions
 
 
+def rotvec_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
+    """(B, 3) rotation vectors (rad) -> (B, 3, 3) rotation matrices (matrix exponential)."""
+    x, y, z = rotvec.unbind(-1)
+    zero = torch.zeros_like(x)
+    skew = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1).reshape(*rotvec.shape[:-1], 3, 3)
+    return torch.linalg.matrix_exp(skew)
+
+
+def tilt_rot6d(proprio: torch.Tensor, rotation: torch.Tensor, cols: slice | None) -> torch.Tensor:
+    """Raw proprioception (B, T_o, P) with its 6-D tool rotation (columns ``cols``: the first two
+    columns of the world-frame rotation matrix) turned by ``rotation`` (B, 3, 3), R -> rotation R;
+    unchanged when ``cols`` is None (no orientation observed)."""
+    if cols is None:
+        return proprio
+    b, to = proprio.shape[:2]
+    d6 = proprio[..., cols].reshape(b, to, 2, 3)
+    turned = torch.einsum("bij,btkj->btki", rotation, d6).reshape(b, to, 6)
+    out = proprio.clone()
+    out[..., cols] = turned
+    return out
+
+
 class DiffusionPolicy(nn.Module):
     """Diffusion policy network with its normaliser and schedulers."""
 
@@ -69,11 +91,14 @@ class DiffusionPolicy(nn.Module):
     # ------------------------------------------------------------------ encoding
     def encode_obs(self, images: dict[str, torch.Tensor], proprio: torch.Tensor,
                    crop_offsets: dict[str, torch.Tensor] | None = None,
-                   proprio_noise: torch.Tensor | None = None) -> torch.Tensor:
+                   proprio_noise: torch.Tensor | None = None,
+                   proprio_tilt: torch.Tensor | None = None) -> torch.Tensor:
         """Features (B, T_o, obs_dim) from images {cam: (B, T_o, 3, H, W) uint8} and raw proprio (B, T_o, P).
 
         ``crop_offsets`` {cam: (B*T_o, 2)} gives random-crop corners (training); None -> centre crop.
         ``proprio_noise`` (B, T_o, P) is added to the normalised proprioception (training).
+        ``proprio_tilt`` (B, 3, 3) world-frame rotations turn the observed tool orientation of each
+        sample, at every step, before normalisation (training).
         """
         b, to = proprio.shape[:2]
         feats = []
@@ -83,6 +108,8 @@ class DiffusionPolicy(nn.Module):
             x = random_crop(x, crop, crop_offsets[cam]) if crop_offsets is not None else center_crop(x, crop)
             x = x.float() * (2.0 / 255.0) - 1.0
             feats.append(self.image_encoders[cam](x).reshape(b, to, -1))
+        if proprio_tilt is not None:
+            proprio = tilt_rot6d(proprio, proprio_tilt.to(proprio), self.shape_meta.proprio_slice("tool_rot6d"))
         prop = self.normalizer.normalize("proprio", proprio)
         if proprio_noise is not None:
             prop = prop + proprio_noise.to(prop)
@@ -98,8 +125,9 @@ class DiffusionPolicy(nn.Module):
     def training_randomness(self, batch_size: int, generator: torch.Generator,
                             augment_proprio: bool = True) -> dict[str, Any]:
         """Noise (B, T_p, A), diffusion steps (B,), crop corners {cam: (B*T_o, 2)} and, with
-        ``train.proprio_noise`` and ``augment_proprio``, proprioception noise (B, T_o, P) from
-        ``generator`` (drawn last, so the other draws do not depend on it)."""
+        ``train.proprio_noise`` and ``augment_proprio``, proprioception noise (B, T_o, P), and with
+        ``train.tilt_noise_deg``, one tool-orientation tilt (B, 3, 3) per sample, from ``generator``
+        (drawn last, in that order, so the other draws do not depend on them)."""
         cfg = self.cfg
         noise = torch.randn(batch_size, cfg.pred_horizon, cfg.action_dim, generator=generator)
         steps = torch.randint(0, cfg.diffusion.train_steps, (batch_size,), generator=generator)
@@ -114,6 +142,9 @@ class DiffusionPolicy(nn.Module):
         if augment_proprio and cfg.train.proprio_noise > 0.0:
             shape = (batch_size, cfg.obs_horizon, self.shape_meta.proprio_dim)
             out["proprio_noise"] = cfg.train.proprio_noise * torch.randn(shape, generator=generator)
+        if augment_proprio and cfg.train.tilt_noise_deg > 0.0:
+            rotvec = np.deg2rad(cfg.train.tilt_noise_deg) * torch.randn(batch_size, 3, generator=generator)
+            out["proprio_tilt"] = rotvec_to_matrix(rotvec)
         return out
 
     def compute_loss(self, batch: dict, randomness: dict[str, Any]) -> torch.Tensor:
@@ -124,7 +155,8 @@ class DiffusionPolicy(nn.Module):
         t = randomness["timesteps"].to(dev)
         crops = {c: v.reshape(-1, 2).to(dev) for c, v in randomness["crops"].items()}
         images = {c: v.to(dev) for c, v in batch["images"].items()}
-        obs = self.encode_obs(images, batch["proprio"].to(dev), crops, randomness.get("proprio_noise"))
+        obs = self.encode_obs(images, batch["proprio"].to(dev), crops, randomness.get("proprio_noise"),
+                              randomness.get("proprio_tilt"))
         noisy = self.train_scheduler.add_noise(action, noise, t)
         pred = self._denoise(noisy, t, obs)
         target = noise if self.cfg.diffusion.prediction_type == "epsilon" else action

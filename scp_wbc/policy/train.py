@@ -31,13 +31,13 @@ from scp_wbc.data.replay_buffer import ReplayBuffer
 from scp_wbc.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from scp_wbc.policy.config import PolicyConfig, config_diff
 from scp_wbc.policy.dataset import SequenceDataset, ShapeMeta, split_episodes
-from scp_wbc.policy.diffusion import DiffusionPolicy
+from scp_wbc.policy.diffusion import DiffusionPolicy, rotvec_to_matrix, tilt_rot6d
 from scp_wbc.policy.ema import EMA
 
 #: Config keys that may change when resuming.
 RESUMABLE_KEYS = ("train.steps", "train.val_every", "train.ckpt_every", "train.val_batches")
 #: Keys a fine-tune (``init_from``) may change besides RESUMABLE_KEYS: optimisation and augmentation only.
-FINE_TUNE_KEYS = RESUMABLE_KEYS + ("train.lr", "train.proprio_noise")
+FINE_TUNE_KEYS = RESUMABLE_KEYS + ("train.lr", "train.proprio_noise", "train.tilt_noise_deg")
 
 
 @dataclass
@@ -269,7 +269,8 @@ def validation_loss(policy: DiffusionPolicy, ds: SequenceDataset, batch_size: in
 
 
 @torch.no_grad()
-def open_loop_errors(policy: DiffusionPolicy, ds: SequenceDataset, n_samples: int = 64, seed: int = 0) -> dict[str, float]:
+def open_loop_errors(policy: DiffusionPolicy, ds: SequenceDataset, n_samples: int = 64, seed: int = 0,
+                     tilt_deg: float = 2.0) -> dict[str, float]:
     """Open-loop position errors (mm) of sampled action sequences vs. targets on ``ds``.
 
     ``pos_err_mm``: mean over samples and horizon of |p_pred - p_target|; ``hold_err_mm``: the same for
@@ -279,7 +280,10 @@ def open_loop_errors(policy: DiffusionPolicy, ds: SequenceDataset, n_samples: in
     (its own proprioception kept), ``swap_proprio_err_mm`` the same with the proprioception replaced
     (its own images kept); the same initial noise for all three. A policy that ignores its cameras
     has ``swap_images_err_mm == pos_err_mm``; one that continues its own motion (copycat) has a
-    ``swap_proprio_err_mm`` near the spread.
+    ``swap_proprio_err_mm`` near the spread. ``tilt_shift_mm``: how far the predicted positions move
+    (mean over samples, horizon and two tilts) when the observed tool orientation of both steps is
+    turned by ``tilt_deg`` about the world x or y axis, images and the rest kept (a surface tilted
+    from where it was demonstrated, followed by the tool); 0 for a policy that does not observe it.
     """
     was = policy.training
     policy.eval()
@@ -292,9 +296,17 @@ def open_loop_errors(policy: DiffusionPolicy, ds: SequenceDataset, n_samples: in
         return policy.sample_actions(images, proprio, gen).cpu()[..., :3]
 
     target = b["action"][..., :3]
-    err = (sample(b["images"], b["proprio"]) - target).norm(dim=-1).mean()
+    own = sample(b["images"], b["proprio"])
+    err = (own - target).norm(dim=-1).mean()
     swap_img = (sample({c: v[other] for c, v in b["images"].items()}, b["proprio"]) - target).norm(dim=-1).mean()
     swap_prop = (sample(b["images"], b["proprio"][other]) - target).norm(dim=-1).mean()
+    cols = ds.shape_meta.proprio_slice("tool_rot6d")
+    shifts = []
+    for axis in (0, 1):
+        rotvec = torch.zeros(len(idx), 3, dtype=torch.float64)
+        rotvec[:, axis] = np.deg2rad(tilt_deg)
+        turned = tilt_rot6d(b["proprio"], rotvec_to_matrix(rotvec).to(b["proprio"]), cols)
+        shifts.append((sample(b["images"], turned) - own).norm(dim=-1).mean())
     policy.train(was)
     obs_idx, _ = ds.sample_indices(idx)
     last = ds.action[obs_idx[:, -1], :3][:, None, :]
@@ -302,6 +314,7 @@ def open_loop_errors(policy: DiffusionPolicy, ds: SequenceDataset, n_samples: in
     spread = (target - target.reshape(-1, 3).mean(0)).norm(dim=-1).mean()
     return {"pos_err_mm": float(err) * 1e3, "hold_err_mm": float(hold) * 1e3, "spread_mm": float(spread) * 1e3,
             "swap_images_err_mm": float(swap_img) * 1e3, "swap_proprio_err_mm": float(swap_prop) * 1e3,
+            "tilt_shift_mm": float(torch.stack(shifts).mean()) * 1e3, "tilt_deg": float(tilt_deg),
             "n_samples": int(len(idx))}
 
 

@@ -107,6 +107,60 @@ def test_proprio_noise_perturbs_training_only(tiny_data, tiny_config):
     assert apply_overrides(tiny_config(), ["train.proprio_noise=0.05"]).train.proprio_noise == 0.05
 
 
+def test_tilt_noise_turns_the_observed_tool_orientation_in_training_only(tiny_data, tiny_config):
+    from scp_wbc.config import ConfigError
+    from scp_wbc.policy.diffusion import rotvec_to_matrix, tilt_rot6d
+    from scp_wbc.policy.rotation import rot6d_to_matrix
+    from scp_wbc.policy.train import validation_loss
+
+    with pytest.raises(ConfigError, match="train.tilt_noise_deg"):
+        tiny_config("train.tilt_noise_deg=-1")
+    # the matrix exponential: 90 deg about z takes x to y
+    rz = rotvec_to_matrix(torch.tensor([[0.0, 0.0, np.pi / 2]], dtype=torch.float64))[0]
+    torch.testing.assert_close(rz @ torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64),
+                               torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64))
+    plain, ds = _policy(tiny_data, tiny_config())
+    cfg = tiny_config("train.tilt_noise_deg=3.0", "train.proprio_noise=0.1")
+    tilted = DiffusionPolicy(cfg, ds.shape_meta)
+    tilted.load_state_dict(plain.state_dict())
+    r0 = plain.training_randomness(64, torch.Generator().manual_seed(0))
+    r1 = tilted.training_randomness(64, torch.Generator().manual_seed(0))
+    assert "proprio_tilt" not in r0
+    torch.testing.assert_close(r1["noise"], r0["noise"])
+    rot = r1["proprio_tilt"]
+    assert rot.shape == (64, 3, 3)
+    torch.testing.assert_close(rot @ rot.transpose(1, 2), torch.eye(3).expand(64, 3, 3), atol=1e-5, rtol=0)
+    angle = np.degrees(np.arccos(np.clip((np.einsum("bii->b", rot.numpy()) - 1) / 2, -1, 1)))
+    # |rotvec| of a 3-D Gaussian of std 3 deg per axis: mean 3 * sqrt(8 / pi) = 4.8 deg
+    assert 3.8 < angle.mean() < 5.8 and angle.max() < 20
+    # the 6-D rotation of every observation step is that of rot @ R; position and joints untouched
+    batch = ds.get_batch(torch.arange(8))
+    prop = batch["proprio"].double()
+    cols = ds.shape_meta.proprio_slice("tool_rot6d")
+    assert cols is not None and cols.stop - cols.start == 6
+    out = tilt_rot6d(prop, rot[:8].double(), cols)
+    rest = [i for i in range(prop.shape[-1]) if not cols.start <= i < cols.stop]
+    torch.testing.assert_close(out[..., rest], prop[..., rest])
+    for b in range(8):
+        for t in range(prop.shape[1]):
+            want = rot[b].double().numpy() @ rot6d_to_matrix(prop[b, t, cols].numpy())
+            np.testing.assert_allclose(rot6d_to_matrix(out[b, t, cols].numpy()), want, atol=1e-6)
+    assert tilt_rot6d(prop, rot[:8].double(), None) is prop
+    # it reaches the network's input; validation and inference see the orientation as observed
+    r8 = tilted.training_randomness(8, torch.Generator().manual_seed(1))
+    no_tilt = {k: v for k, v in r8.items() if k != "proprio_tilt"}
+    with torch.no_grad():
+        images = {c: v for c, v in batch["images"].items()}
+        feat = tilted.encode_obs(images, batch["proprio"], None, None, r8["proprio_tilt"])
+        same = tilted.encode_obs(images, batch["proprio"])
+        assert float((feat - same).abs().max()) > 1e-3
+        assert float(tilted.compute_loss(batch, r8)) != float(tilted.compute_loss(batch, no_tilt))
+    assert validation_loss(tilted, ds, 4, 2, seed=0) == pytest.approx(validation_loss(plain, ds, 4, 2, seed=0),
+                                                                      rel=1e-6)
+    np.testing.assert_array_equal(plain.predict(_history(tiny_data), seed=3).positions,
+                                  tilted.predict(_history(tiny_data), seed=3).positions)
+
+
 def test_open_loop_errors_tell_what_the_prediction_rests_on(tiny_data, tiny_config):
     from scp_wbc.policy.train import open_loop_errors
 
@@ -116,6 +170,8 @@ def test_open_loop_errors_tell_what_the_prediction_rests_on(tiny_data, tiny_conf
     both = open_loop_errors(pol, ds, n_samples=16, seed=0)
     assert both["swap_images_err_mm"] != pytest.approx(both["pos_err_mm"], rel=1e-6)
     assert both["swap_proprio_err_mm"] != pytest.approx(both["pos_err_mm"], rel=1e-6)
+    assert both["tilt_shift_mm"] > 0 and both["tilt_deg"] == 2.0
+    assert open_loop_errors(pol, ds, n_samples=16, seed=0, tilt_deg=0.0)["tilt_shift_mm"] < 1e-3
     with torch.no_grad():  # blind the policy: its cameras' features are constant
         for enc in pol.image_encoders.values():
             enc.out.weight.zero_()
@@ -127,4 +183,5 @@ def test_open_loop_errors_tell_what_the_prediction_rests_on(tiny_data, tiny_conf
         pol.proprio_encoder.net[-1].weight.zero_()
     numb = open_loop_errors(pol, ds, n_samples=16, seed=0)
     assert numb["swap_proprio_err_mm"] == pytest.approx(numb["pos_err_mm"], rel=1e-6)
+    assert numb["tilt_shift_mm"] < 1e-3  # it does not feel the tilt
     assert numb["swap_images_err_mm"] != pytest.approx(numb["pos_err_mm"], rel=1e-6)

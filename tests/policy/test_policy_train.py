@@ -83,6 +83,10 @@ def test_fine_tune_starts_from_the_deployed_weights_of_another_dataset(tiny_data
     noisy = train(other.path, apply_overrides(cfg, ["train.proprio_noise=0.1"]), tmp_path / "noisy.pt", seed=1,
                   progress=False, init_from=tmp_path / "deploy.pt")
     assert load_checkpoint(noisy.checkpoint).config.train.proprio_noise == 0.1
+    tilted = train(other.path, apply_overrides(cfg, ["train.tilt_noise_deg=2.0"]), tmp_path / "tilted.pt", seed=1,
+                   progress=False, init_from=tmp_path / "deploy.pt")
+    assert load_checkpoint(tilted.checkpoint).config.train.tilt_noise_deg == 2.0
+    assert tilted.losses != pytest.approx(ft2.losses, rel=1e-3)
     assert noisy.losses != pytest.approx(ft2.losses, rel=1e-3)
     with pytest.raises(CheckpointError, match="denoiser.type"):
         train(other.path, apply_overrides(cfg, ["denoiser.type=transformer"]), tmp_path / "bad.pt", seed=1,
