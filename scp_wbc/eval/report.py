@@ -231,10 +231,31 @@ def _label(m: str) -> str:
     return " ".join(x for x in (LABELS.get(base, base), rest) if x)
 
 
-def method_key(r: dict[str, Any]) -> str:
-    """A record's column: its method, followed by the method and controller options it ran with."""
+def checkpoint_option(checkpoint: str | None, task: str, robot: str) -> str | None:
+    """``checkpoint=PATH`` for a checkpoint other than the task's default ``checkpoints/<task>-<robot>.pt``
+    (PATH relative to the working directory when it lies below it, so that two policies of the same
+    file name stay apart); None for the default or no checkpoint."""
+    if not checkpoint:
+        return None
+    path = Path(str(checkpoint))
+    if path.is_absolute():
+        try:
+            path = path.relative_to(Path.cwd())
+        except ValueError:
+            pass
+    if path == Path("checkpoints") / f"{Path(str(task)).stem}-{robot}.pt":
+        return None
+    return f"checkpoint={path.as_posix()}"
+
+
+def method_key(r: dict[str, Any], with_checkpoint: bool = False) -> str:
+    """A record's column: its method, followed by the method and controller options it ran with and,
+    with ``with_checkpoint``, a checkpoint other than the task's default (:func:`checkpoint_option`)."""
     cfg = r.get("config") or {}
     opts = list(cfg.get("method_options") or []) + list(cfg.get("controller_options") or [])
+    if with_checkpoint:
+        ckpt = checkpoint_option(cfg.get("checkpoint"), str(r.get("task", "?")), str(r.get("robot", "iiwa14")))
+        opts += [ckpt] if ckpt else []
     return " ".join([str(r.get("method", "?")), *map(str, opts)])
 
 
@@ -427,12 +448,20 @@ def write_report(dirs: list[Path], out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     found = find_results(dirs)
     by_task: dict[str, dict[str, tuple[Path, dict[str, Any]]]] = defaultdict(dict)
-    for d, r in found:
+    def task_key(r: dict[str, Any]) -> str:
         key = r.get("task", "?") if r.get("robot", "iiwa14") == "iiwa14" else f"{r.get('task')} ({r.get('robot')})"
         dist = (r.get("config") or {}).get("disturbances") or {}
         if dist:
             key += " [" + ", ".join(f"{k}={v}" for k, v in sorted(dist.items())) + "]"
-        m = method_key(r)
+        return key
+
+    # a column names its checkpoint only where one task holds a method run with several
+    checkpoints: dict[tuple[str, str], set[str]] = defaultdict(set)
+    for _, r in found:
+        checkpoints[(task_key(r), method_key(r))].add(str((r.get("config") or {}).get("checkpoint")))
+    for d, r in found:
+        key = task_key(r)
+        m = method_key(r, with_checkpoint=len(checkpoints[(key, method_key(r))]) > 1)
         if m in by_task[key]:
             raise ValueError(f"{key}, {_label(m)}: two evaluations ({by_task[key][m][0]} and {d}); give one of them")
         by_task[key][m] = (d, r)

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from scp_wbc.eval.compare import CompareError, check_same_trials, load_trials, sign_test
-from scp_wbc.eval.report import LABELS, METHOD_ORDER, TASK_ORDER
+from scp_wbc.eval.report import LABELS, METHOD_ORDER, TASK_ORDER, checkpoint_option
 
 log = logging.getLogger(__name__)
 
@@ -52,14 +52,14 @@ def world_label(disturbances: dict[str, Any]) -> str:
 def variant_label(spec: dict[str, Any]) -> str:
     """The method of a spec with what else changes how it runs, e.g. ``SCP reregister=false``
     (method and controller options, a contact frame other than the tool's, a checkpoint other
-    than the task's default ``checkpoints/<task>-<robot>.pt``)."""
+    than the task's default: :func:`~scp_wbc.eval.report.checkpoint_option`)."""
     method = str(spec.get("method", "?"))
     extra = list(spec.get("method_options") or []) + list(spec.get("controller_options") or [])
     if spec.get("contact_frame", "tool") != "tool":
         extra.append(f"contact_frame={spec['contact_frame']}")
-    ckpt = spec.get("checkpoint")
-    if ckpt and Path(str(ckpt)) != Path("checkpoints") / f"{Path(str(spec.get('task'))).stem}-{spec.get('robot')}.pt":
-        extra.append(f"checkpoint={Path(str(ckpt)).name}")
+    ckpt = checkpoint_option(spec.get("checkpoint"), str(spec.get("task")), str(spec.get("robot")))
+    if ckpt:
+        extra.append(ckpt)
     return " ".join([LABELS.get(method, method), *extra])
 
 

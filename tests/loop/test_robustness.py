@@ -2,6 +2,7 @@
 
 import json
 import logging
+from pathlib import Path
 
 import pytest
 
@@ -43,7 +44,12 @@ def test_world_and_variant_labels():
     assert variant_label(SPEC) == "SCP"
     assert variant_label(dict(SPEC, method_options=["reregister=false"])) == "SCP reregister=false"
     assert variant_label(dict(SPEC, method="acp", checkpoint="other/ws.pt", contact_frame="reference")) \
-        == "ACP contact_frame=reference checkpoint=ws.pt"
+        == "ACP contact_frame=reference checkpoint=other/ws.pt"
+    # two policies of one file name stay apart; the task's default, given absolute, is no option
+    a = variant_label(dict(SPEC, checkpoint=str(Path.cwd() / "runs" / "a" / "whiteboard-iiwa14.pt")))
+    b = variant_label(dict(SPEC, checkpoint="runs/b/whiteboard-iiwa14.pt"))
+    assert a == "SCP checkpoint=runs/a/whiteboard-iiwa14.pt" and b == "SCP checkpoint=runs/b/whiteboard-iiwa14.pt"
+    assert variant_label(dict(SPEC, checkpoint=str(Path.cwd() / "checkpoints" / "windscreen-iiwa14.pt"))) == "SCP"
 
 
 def test_cells_count_the_common_trials_and_compare_with_the_same_variant_as_demonstrated(tmp_path):
@@ -132,17 +138,24 @@ def test_cli_writes_markdown_and_json(tmp_path, capsys):
 
 
 def test_report_gives_a_method_run_with_options_its_own_column(tmp_path, capsys):
-    def rec(options, success):
+    def rec(options, success, checkpoint="checkpoints/windscreen-iiwa14.pt"):
         return {"task": "windscreen", "robot": "iiwa14", "method": "scp", "success_mean": success,
-                "success_std": 0.0, "trials": 2, "config": {"method_options": options, "disturbances": {}}}
+                "success_std": 0.0, "trials": 2,
+                "config": {"method_options": options, "disturbances": {}, "checkpoint": checkpoint}}
 
-    for name, options, success in (("scp", [], 0.5), ("noreg", ["reregister=false"], 1.0)):
+    for name, r in (("scp", rec([], 0.5)), ("noreg", rec(["reregister=false"], 1.0)),
+                    ("other", rec([], 0.25, "runs/t/windscreen-iiwa14.pt"))):
         (tmp_path / "e" / name).mkdir(parents=True)
-        (tmp_path / "e" / name / "results.json").write_text(json.dumps([rec(options, success)]))
+        (tmp_path / "e" / name / "results.json").write_text(json.dumps([r]))
     assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r")]) == 0
     table = (tmp_path / "r" / "table_windscreen.md").read_text().splitlines()
-    assert table[2] == "| | **SCP** | SCP reregister=false |"
-    assert table[4] == "| Succ $\\uparrow$ | 0.50 $\\pm$ 0.00 | 1.00 $\\pm$ 0.00 |"
+    assert table[2] == "| | **SCP** | SCP checkpoint=runs/t/windscreen-iiwa14.pt | SCP reregister=false |"
+    assert table[4] == "| Succ $\\uparrow$ | 0.50 $\\pm$ 0.00 | 0.25 $\\pm$ 0.00 | 1.00 $\\pm$ 0.00 |"
+    # one checkpoint for all (another than the task's): no column names it
+    (tmp_path / "o" / "scp").mkdir(parents=True)
+    (tmp_path / "o" / "scp" / "results.json").write_text(json.dumps([rec([], 0.25, "runs/t/windscreen-iiwa14.pt")]))
+    assert main(["report", "--results", str(tmp_path / "o"), "--out", str(tmp_path / "r1")]) == 0
+    assert (tmp_path / "r1" / "table_windscreen.md").read_text().splitlines()[2] == "| | **SCP** |"
     # the same column twice is refused, not one of them silently dropped
     (tmp_path / "e" / "again").mkdir()
     (tmp_path / "e" / "again" / "results.json").write_text(json.dumps([rec([], 0.0)]))
