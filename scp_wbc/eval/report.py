@@ -259,6 +259,15 @@ def method_key(r: dict[str, Any], with_checkpoint: bool = False) -> str:
     return " ".join([str(r.get("method", "?")), *map(str, opts)])
 
 
+def _task_key(r: dict[str, Any]) -> str:
+    """A record's task row: the task, a robot other than the iiwa14, and its disturbances."""
+    key = r.get("task", "?") if r.get("robot", "iiwa14") == "iiwa14" else f"{r.get('task')} ({r.get('robot')})"
+    dist = (r.get("config") or {}).get("disturbances") or {}
+    if dist:
+        key += " [" + ", ".join(f"{k}={v}" for k, v in sorted(dist.items())) + "]"
+    return key
+
+
 def _sorted_methods(methods: list[str]) -> list[str]:
     return sorted(methods, key=lambda m: (METHOD_ORDER.index(_base(m)) if _base(m) in METHOD_ORDER else 99, m))
 
@@ -448,19 +457,12 @@ def write_report(dirs: list[Path], out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     found = find_results(dirs)
     by_task: dict[str, dict[str, tuple[Path, dict[str, Any]]]] = defaultdict(dict)
-    def task_key(r: dict[str, Any]) -> str:
-        key = r.get("task", "?") if r.get("robot", "iiwa14") == "iiwa14" else f"{r.get('task')} ({r.get('robot')})"
-        dist = (r.get("config") or {}).get("disturbances") or {}
-        if dist:
-            key += " [" + ", ".join(f"{k}={v}" for k, v in sorted(dist.items())) + "]"
-        return key
-
     # a column names its checkpoint only where one task holds a method run with several
     checkpoints: dict[tuple[str, str], set[str]] = defaultdict(set)
     for _, r in found:
-        checkpoints[(task_key(r), method_key(r))].add(str((r.get("config") or {}).get("checkpoint")))
+        checkpoints[(_task_key(r), method_key(r))].add(str((r.get("config") or {}).get("checkpoint")))
     for d, r in found:
-        key = task_key(r)
+        key = _task_key(r)
         m = method_key(r, with_checkpoint=len(checkpoints[(key, method_key(r))]) > 1)
         if m in by_task[key]:
             raise ValueError(f"{key}, {_label(m)}: two evaluations ({by_task[key][m][0]} and {d}); give one of them")

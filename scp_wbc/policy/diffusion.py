@@ -20,6 +20,7 @@ from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
 from scp_wbc import numerics
+from scp_wbc import quaternion as qt
 from scp_wbc.policy.config import EXTRA_DIMS, PolicyConfig
 from scp_wbc.policy.dataset import ShapeMeta, proprio_vector, resize_images
 from scp_wbc.policy.encoders import ProprioMLP, ResNet18GN, center_crop, random_crop
@@ -33,11 +34,10 @@ numerics.configure_torch(torch)  # portable numerics: no oneDNN convolutions
 
 
 def rotvec_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
-    """(B, 3) rotation vectors (rad) -> (B, 3, 3) rotation matrices (matrix exponential)."""
-    x, y, z = rotvec.unbind(-1)
-    zero = torch.zeros_like(x)
-    skew = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1).reshape(*rotvec.shape[:-1], 3, 3)
-    return torch.linalg.matrix_exp(skew)
+    """(B, 3) rotation vectors (rad) -> (B, 3, 3) rotation matrices of the same dtype
+    (:mod:`scp_wbc.quaternion`)."""
+    r = rotvec.detach().cpu().double().numpy()
+    return torch.from_numpy(qt.quat_to_matrix(qt.quat_from_rotvec(r))).to(rotvec.dtype)
 
 
 def tilt_rot6d(proprio: torch.Tensor, rotation: torch.Tensor, cols: slice | None) -> torch.Tensor:
