@@ -132,6 +132,10 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
                                   f"(fingerprint {ck.dataset_fingerprint[:12]} != {fingerprint[:12]})")
         if ck.seed != seed:
             raise CheckpointError(f"{out}: cannot resume: checkpoint seed {ck.seed} != --seed {seed}")
+        if ck.step > tc.steps:
+            # nothing would run, and the save would stamp the checkpoint with the shorter schedule and step
+            raise CheckpointError(f"{out}: cannot resume: checkpoint is at step {ck.step}, past train.steps "
+                                  f"{tc.steps}; resume with --steps {ck.step} or more")
         policy.load_state_dict(ck.policy.state_dict())
         if ck.ema_policy is not None:
             ema.model.load_state_dict(ck.ema_policy.state_dict())

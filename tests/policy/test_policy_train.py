@@ -38,6 +38,13 @@ def test_train_checkpoint_plot_and_exact_resume(tiny_data, tiny_config, tmp_path
     assert len(longer.losses) == 7 and longer.losses[:6] == resumed.losses
     with pytest.raises(CheckpointError, match="seed"):
         train(tiny_data, cfg, tmp_path / "part.pt", seed=2, resume=True, progress=False)
+    # a schedule shorter than the checkpoint's step is refused, and the checkpoint is left as it was
+    before = (tmp_path / "part.pt").read_bytes()
+    with pytest.raises(CheckpointError, match="at step 7, past train.steps 5"):
+        train(tiny_data, apply_overrides(cfg, ["train.steps=5"]), tmp_path / "part.pt", seed=1, resume=True,
+              progress=False)
+    assert (tmp_path / "part.pt").read_bytes() == before
+    assert load_checkpoint(tmp_path / "part.pt").step == 7
     with pytest.raises(CheckpointError, match="denoiser.type"):
         train(tiny_data, apply_overrides(cfg, ["denoiser.type=transformer"]), tmp_path / "part.pt", seed=1,
               resume=True, progress=False)
