@@ -122,3 +122,49 @@ def test_tangential_lag_measures_the_lag_in_the_tool_plane(tmp_path):
            ref_quat=np.tile([1.0, 0, 0, 0], (T, 1))).save(tmp_path / "ev" / "logs" / "g0_t0.npz")
     out = run_example("tangential_lag.py", str(tmp_path / "ev"), cwd=tmp_path)
     assert "1 logs, tool off its reference in contact: median 4.00 mm, p95 4.00 mm" in out
+
+
+def test_proprio_sensitivity_moves_the_surface_as_eval_does_and_parts_pose_from_joints(tmp_path):
+    """The example's rigid motion takes the whiteboard to the pose ``eval`` moves it to; a policy
+    blind to the joints moves 0 under the joint motion, one blind to the tool pose 0 under the pose
+    motion, and the offset moves the recorded tool by as much (a large motion: the untrained policy
+    barely reacts to a small one)."""
+    import importlib.util
+
+    from scp_wbc.data.synthetic import write_synthetic_dataset
+    from scp_wbc.eval.runner import Disturbances, displaced_task
+    from scp_wbc.policy.config import apply_overrides, preset
+    from scp_wbc.policy.train import train
+    from scp_wbc.sim.surfaces import pose_matrix
+    from scp_wbc.sim.task import load_task
+
+    spec = importlib.util.spec_from_file_location("proprio_sensitivity", ROOT / "examples" / "proprio_sensitivity.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    task = load_task("whiteboard")
+    moved = displaced_task(task, Disturbances(surface_offset=0.005, surface_tilt_deg=2.0))
+    before = pose_matrix(task.surface.pose.xyz, task.surface.pose.rpy_deg)
+    after = pose_matrix(moved.surface.pose.xyz, moved.surface.pose.rpy_deg)
+    np.testing.assert_allclose(mod.surface_motion(before, 0.005, 2.0) @ before, after, atol=1e-9)
+
+    data = tmp_path / "d.zarr"
+    write_synthetic_dataset(data, 3, seed=2, image_size=(16, 16), duration=2.0)
+    tiny = ["encoder.cameras=[wrist,front]", "encoder.image_size=[16,16]", "encoder.crop=[12,12]", "encoder.width=4",
+            "encoder.feature_dim=8", "encoder.num_keypoints=4", "encoder.proprio_hidden=16", "encoder.proprio_dim=8",
+            "denoiser.down_dims=[16,32]", "denoiser.step_embed_dim=8", "train.batch_size=8", "train.steps=2",
+            "train.warmup_steps=1", "train.val_every=2", "train.val_batches=1", "train.ckpt_every=2",
+            "diffusion.inference_steps=4"]
+    paths = {}
+    for name, keys in (("pose", "[tool_pos,tool_rot6d]"), ("joints", "[joint_pos]")):
+        paths[name] = tmp_path / f"{name}.pt"
+        train(data, apply_overrides(preset("cpu"), [*tiny, f"encoder.proprio={keys}"]), paths[name], progress=False)
+    out = run_example("proprio_sensitivity.py", str(data), str(paths["pose"]), str(paths["joints"]), "--task",
+                      "whiteboard", "--samples", "8", "--offset-mm", "100", "--tilt-deg", "30", cwd=tmp_path)
+    blocks = out.split(f"{paths['joints']}: 8 samples")
+    pose_rows, joint_rows = blocks[0].splitlines()[-3:], blocks[1].strip().splitlines()
+    assert "offset 100 mm (tool moves 100.0 mm)" in pose_rows[0], out
+    for row in pose_rows:
+        assert "joints 0.00 / +0.00" in row and float(re.search(r"pose ([0-9.]+)", row).group(1)) > 0.0, out
+    for row in joint_rows:
+        assert "pose 0.00 / +0.00" in row and "tool moves" not in row, out
+        assert float(re.search(r"joints ([0-9.]+)", row).group(1)) > 0.0, out
