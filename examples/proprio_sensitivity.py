@@ -28,12 +28,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from scp_wbc.data import ReplayBuffer
 from scp_wbc.policy.checkpoint import load_checkpoint
 from scp_wbc.policy.dataset import SequenceDataset
 from scp_wbc.policy.diffusion import tilt_rot6d
-from scp_wbc.robot import load_robot
+from scp_wbc.robot import RobotModel, load_robot
 from scp_wbc.sim.surfaces import pose_matrix
 from scp_wbc.sim.task import load_task
 from scp_wbc.sim.tools import mount_tool
@@ -48,9 +49,13 @@ def surface_motion(surface_pose: np.ndarray, offset: float, tilt_deg: float) -> 
     return moved @ np.linalg.inv(surface_pose)
 
 
-def moved_proprio(proprio: torch.Tensor, motion: np.ndarray, robot, slices: dict[str, slice | None],
+def moved_proprio(proprio: torch.Tensor, motion: np.ndarray, robot: RobotModel, slices: dict[str, slice | None],
                   which: str) -> torch.Tensor:
-    """(B, T, P) proprioception with the tool moved by ``motion``: ``which`` in pose / joints / both."""
+    """(B, T, P) raw proprioception with the tool moved by ``motion`` (world, m): ``which`` is pose / joints / both.
+
+    The joints move by ``pinv(J) @ twist``, the twist of the tool frame (world-aligned, at its origin
+    as the robot's forward kinematics places it) under ``motion``.
+    """
     out = proprio.clone()
     rot = torch.as_tensor(motion[:3, :3], dtype=proprio.dtype)
     ps, rs, js = slices["tool_pos"], slices["tool_rot6d"], slices["joint_pos"]
@@ -62,7 +67,7 @@ def moved_proprio(proprio: torch.Tensor, motion: np.ndarray, robot, slices: dict
             b = proprio.shape[0]
             out = tilt_rot6d(out, rot.expand(b, 3, 3).contiguous(), rs)
     if which in ("joints", "both") and js is not None:
-        rotvec = np.asarray(_rotvec(motion[:3, :3]))
+        rotvec = Rotation.from_matrix(motion[:3, :3]).as_rotvec()
         for i in range(proprio.shape[0]):
             for t in range(proprio.shape[1]):
                 q = proprio[i, t, js].double().numpy()
@@ -71,12 +76,6 @@ def moved_proprio(proprio: torch.Tensor, motion: np.ndarray, robot, slices: dict
                 dq = np.linalg.pinv(robot.frame_jacobian(q)) @ twist
                 out[i, t, js] = proprio[i, t, js] + torch.as_tensor(dq, dtype=proprio.dtype)
     return out
-
-
-def _rotvec(r: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(r).as_rotvec()
 
 
 def main(argv: list[str] | None = None) -> None:
