@@ -28,6 +28,11 @@ class EncoderConfig:
     ``image_size``: (h, w) px images are resized to (if they differ) before cropping;
     ``crop``: (h, w) px random crop at training, centre crop at inference;
     ``width``: channels of the first ResNet-18 stage (64 = standard ResNet-18).
+    ``proprio_min_range``: per observed proprioceptive key, the narrowest range (max - min, in the
+    key's units: m, 6-D rotation entries, rad, N) its normaliser gives each column; a column the
+    demonstrations span more narrowly is widened about its centre. On a flat surface the tool
+    axis barely turns, so without it a 2 deg tilt moves a normalised 6-D entry by up to 0.95 (on
+    the [-1, 1] scale); ``{tool_rot6d: 0.5}`` bounds that at 0.14. Empty (off) by default.
     """
 
     cameras: list[str] = field(default_factory=lambda: ["wrist", "side"])
@@ -41,6 +46,7 @@ class EncoderConfig:
     proprio: list[str] = field(default_factory=lambda: ["tool_pos", "tool_rot6d", "joint_pos"])
     proprio_hidden: int = 128
     proprio_dim: int = 64
+    proprio_min_range: dict[str, float] = field(default_factory=dict)  # see the class docstring
 
     def validate(self, source: str) -> None:
         for i, (c, s) in enumerate(zip(self.crop, self.image_size)):
@@ -54,6 +60,11 @@ class EncoderConfig:
         bad = [p for p in self.proprio if p not in PROPRIO_KEYS]
         if bad:
             raise ConfigError(f"{source}: key 'encoder.proprio': unknown {bad}; expected a subset of {list(PROPRIO_KEYS)}")
+        for k, v in self.proprio_min_range.items():
+            if k not in self.proprio:
+                raise ConfigError(f"{source}: key 'encoder.proprio_min_range.{k}': not an observed key; "
+                                  f"expected one of {list(self.proprio)}")
+            check_range(source, f"encoder.proprio_min_range.{k}", v, 0.0, 1e3)
 
 
 @dataclass

@@ -78,6 +78,15 @@ class ShapeMeta:
             start += sizes[k]
         return None
 
+    def proprio_columns(self, per_key: dict[str, float], default: float = 0.0) -> np.ndarray:
+        """(P,) one value per proprioceptive column: ``per_key[key]`` on that key's columns, else ``default``."""
+        out = np.full(self.proprio_dim, default, dtype=np.float64)
+        for k, v in per_key.items():
+            sl = self.proprio_slice(k)
+            if sl is not None:
+                out[sl] = v
+        return out
+
     def to_dict(self) -> dict:
         return {"cameras": list(self.cameras), "proprio_keys": list(self.proprio_keys),
                 "n_joints": int(self.n_joints), "image_hz": float(self.image_hz)}

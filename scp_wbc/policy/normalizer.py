@@ -3,8 +3,10 @@
 Fitted min/max maps every dimension to [-1, 1] (the range DDPM sample clipping assumes).
 A dimension whose range is below ``eps`` is centred and, for keys listed in ``narrow``
 (actions), given the scale 2 / eps, so that any output in [-1, 1] stays within eps / 2 of the
-constant; otherwise (inputs) it keeps unit scale, so unseen variation is not amplified. Parameters live in buffers, so
-they are saved in the policy's ``state_dict`` and in checkpoints.
+constant; otherwise (inputs) it keeps unit scale, so unseen variation is not amplified. A
+``min_range`` per key and dimension widens a narrower fitted range about its centre (an input
+the demonstrations hardly vary then maps to a narrow band inside [-1, 1] instead of all of it).
+Parameters live in buffers, so they are saved in the policy's ``state_dict`` and in checkpoints.
 """
 
 from __future__ import annotations
@@ -24,12 +26,16 @@ class LinearNormalizer(nn.Module):
             self.register_buffer(f"{k}_scale", torch.ones(dims[k]))
             self.register_buffer(f"{k}_offset", torch.zeros(dims[k]))
 
-    def fit(self, data: dict[str, np.ndarray], eps: float = 1e-4,
-            narrow: tuple[str, ...] = ("action",)) -> "LinearNormalizer":
-        """Fit on ``data[key]`` arrays of shape (N, dim)."""
+    def fit(self, data: dict[str, np.ndarray], eps: float = 1e-4, narrow: tuple[str, ...] = ("action",),
+            min_range: dict[str, np.ndarray] | None = None) -> "LinearNormalizer":
+        """Fit on ``data[key]`` arrays of shape (N, dim); ``min_range[key]`` (dim,): narrowest range per dimension."""
         for k in self.keys:
             x = np.asarray(data[k], dtype=np.float64).reshape(-1, self.scale(k).numel())
             lo, hi = x.min(axis=0), x.max(axis=0)
+            if min_range is not None and k in min_range:
+                floor = np.broadcast_to(np.asarray(min_range[k], dtype=np.float64), lo.shape)
+                centre, half = (hi + lo) / 2, np.maximum(hi - lo, floor) / 2
+                lo, hi = centre - half, centre + half
             rng = hi - lo
             small = rng < eps
             scale = np.where(small, 2.0 / eps if k in narrow else 1.0, 2.0 / np.where(small, 1.0, rng))

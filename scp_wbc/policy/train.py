@@ -117,7 +117,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         policy = DiffusionPolicy(cfg, ds.shape_meta)
-    policy.normalizer.fit(ds.normalizer_data())
+    policy.normalizer.fit(ds.normalizer_data(),
+                          min_range={"proprio": ds.shape_meta.proprio_columns(cfg.encoder.proprio_min_range)})
     policy.to(dev)
     opt = torch.optim.AdamW(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = get_scheduler(tc.lr_schedule, opt, num_warmup_steps=tc.warmup_steps, num_training_steps=tc.steps)

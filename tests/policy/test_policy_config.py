@@ -35,3 +35,15 @@ def test_overrides_and_errors():
         preset("gpu")
     with pytest.raises(ConfigError, match="extra_channels"):
         apply_overrides(preset("cpu"), ["extra_channels=[torque]"])
+
+
+def test_proprio_min_range_is_checked_against_the_observed_keys():
+    cfg = apply_overrides(preset("cpu"), ["encoder.proprio_min_range={tool_rot6d: 0.5}"])
+    assert cfg.encoder.proprio_min_range == {"tool_rot6d": 0.5}
+    assert set(config_diff(preset("cpu"), cfg)) == {"encoder.proprio_min_range.tool_rot6d"}
+    with pytest.raises(ConfigError, match="proprio_min_range.force_est.*not an observed key"):
+        apply_overrides(preset("cpu"), ["encoder.proprio_min_range={force_est: 1.0}"])
+    with pytest.raises(ConfigError, match="proprio_min_range.tool_pos"):
+        apply_overrides(preset("cpu"), ["encoder.proprio_min_range={tool_pos: -0.1}"])
+    with pytest.raises(ConfigError, match="proprio_min_range"):
+        apply_overrides(preset("cpu"), ["encoder.proprio_min_range=[0.5]"])

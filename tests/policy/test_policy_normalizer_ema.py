@@ -24,6 +24,27 @@ def test_normalizer_range_and_round_trip():
     torch.testing.assert_close(m.normalize("action", xt), y)
 
 
+def test_normalizer_min_range_widens_narrow_columns_about_their_centre():
+    rng = np.random.default_rng(1)
+    x = np.stack([rng.uniform(-3, 5, 200), rng.uniform(0.98, 1.02, 200), np.full(200, 0.3)], axis=1)
+    plain = LinearNormalizer({"proprio": 3}).fit({"proprio": x})
+    n = LinearNormalizer({"proprio": 3}).fit({"proprio": x}, min_range={"proprio": np.array([0.5, 0.5, 0.5])})
+    # the wide column is as fitted, the narrow ones map 0.5 of raw range onto [-1, 1]
+    assert float(n.scale("proprio")[0]) == float(plain.scale("proprio")[0])
+    np.testing.assert_allclose(n.scale("proprio")[1:].numpy(), 4.0, rtol=1e-6)
+    lo, hi = x[:, 1].min(), x[:, 1].max()
+    y = n.normalize("proprio", torch.as_tensor(x, dtype=torch.float32)).numpy()
+    np.testing.assert_allclose(y[:, 1].min() + y[:, 1].max(), 0.0, atol=1e-5)  # centred
+    np.testing.assert_allclose(y[:, 1].max() - y[:, 1].min(), (hi - lo) * 4.0, rtol=1e-4)
+    np.testing.assert_allclose(y[:, 2], 0.0, atol=1e-6)  # a constant input is centred at scale 4, not 1
+    # without the floor, 0.035 of turn on the narrow column moves the input by 1.75 of the range; with it 0.14
+    step = torch.tensor([[0.0, 0.035, 0.0]])
+    base = torch.as_tensor(x[:1], dtype=torch.float32)
+    assert float((plain.normalize("proprio", base + step) - plain.normalize("proprio", base))[0, 1]) > 1.7
+    np.testing.assert_allclose(float((n.normalize("proprio", base + step) - n.normalize("proprio", base))[0, 1]),
+                               0.14, rtol=1e-4)
+
+
 def test_ema_warmup_and_average():
     lin = torch.nn.Linear(1, 1, bias=False)
     with torch.no_grad():

@@ -98,3 +98,18 @@ def test_fine_tune_starts_from_the_deployed_weights_of_another_dataset(tiny_data
     with pytest.raises(CheckpointError, match="denoiser.type"):
         train(other.path, apply_overrides(cfg, ["denoiser.type=transformer"]), tmp_path / "bad.pt", seed=1,
               progress=False, init_from=tmp_path / "deploy.pt")
+
+
+def test_proprio_min_range_floors_the_fitted_proprio_normaliser(tiny_data, tiny_config, tmp_path):
+    """Only the named key's columns change; they span at least the floor; a fine-tune may not change it."""
+    plain = train(tiny_data, tiny_config("train.steps=1"), tmp_path / "a.pt", progress=False)
+    floored = train(tiny_data, tiny_config("train.steps=1", "encoder.proprio_min_range={tool_rot6d: 4.0}"),
+                    tmp_path / "b.pt", progress=False)
+    a, b = (load_checkpoint(r.checkpoint).deployed().normalizer.scale("proprio").numpy() for r in (plain, floored))
+    sm = load_checkpoint(floored.checkpoint).shape_meta
+    rot = np.zeros(len(a), bool)
+    rot[sm.proprio_slice("tool_rot6d")] = True
+    assert np.all(b[rot] <= 2.0 / 4.0 + 1e-6) and np.any(a[rot] > 2.0 / 4.0 + 1e-3)
+    np.testing.assert_array_equal(a[~rot], b[~rot])
+    with pytest.raises(CheckpointError, match="proprio_min_range"):
+        train(tiny_data, tiny_config("train.steps=1"), tmp_path / "c.pt", progress=False, init_from=floored.checkpoint)
