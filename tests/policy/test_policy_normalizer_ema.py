@@ -29,8 +29,9 @@ def test_normalizer_min_range_widens_narrow_columns_about_their_centre():
     x = np.stack([rng.uniform(-3, 5, 200), rng.uniform(0.98, 1.02, 200), np.full(200, 0.3)], axis=1)
     plain = LinearNormalizer({"proprio": 3}).fit({"proprio": x})
     n = LinearNormalizer({"proprio": 3}).fit({"proprio": x}, min_range={"proprio": np.array([0.5, 0.5, 0.5])})
-    # the wide column is as fitted, the narrow ones map 0.5 of raw range onto [-1, 1]
+    # the wide column is as fitted to the bit, the narrow ones map 0.5 of raw range onto [-1, 1]
     assert float(n.scale("proprio")[0]) == float(plain.scale("proprio")[0])
+    assert float(n.offset("proprio")[0]) == float(plain.offset("proprio")[0])
     np.testing.assert_allclose(n.scale("proprio")[1:].numpy(), 4.0, rtol=1e-6)
     lo, hi = x[:, 1].min(), x[:, 1].max()
     y = n.normalize("proprio", torch.as_tensor(x, dtype=torch.float32)).numpy()
