@@ -5,7 +5,8 @@
 ``scp-wbc eval --surface-offset-mm O --surface-tilt-deg A`` moves the task's surface by O along
 its normal and tilts it by A about its local x axis through its centre; a tool that follows it
 (SCP re-registers the surface from contact) is moved by the same rigid motion. This script
-applies that motion to the observations of held-out samples of DATA (a demonstration buffer)
+applies that motion to the observations of samples drawn from DATA (a demonstration buffer;
+use demonstrations the policy was not trained on)
 and samples each policy again with the same initial noise and the same images:
 
 - ``pose``: the observed tool position and orientation of both observation steps moved;
@@ -23,7 +24,6 @@ frame reproduces the recorded tool position (mm): the joint motion is only meani
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import numpy as np
@@ -31,22 +31,21 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from scp_wbc.data import ReplayBuffer
+from scp_wbc.eval.runner import Disturbances, displaced_task
 from scp_wbc.policy.checkpoint import load_checkpoint
 from scp_wbc.policy.dataset import SequenceDataset
 from scp_wbc.policy.diffusion import tilt_rot6d
 from scp_wbc.robot import RobotModel, load_robot
 from scp_wbc.sim.surfaces import pose_matrix
-from scp_wbc.sim.task import load_task
+from scp_wbc.sim.task import TaskConfig, load_task
 from scp_wbc.sim.tools import mount_tool
 
 
-def surface_motion(surface_pose: np.ndarray, offset: float, tilt_deg: float) -> np.ndarray:
-    """4x4 world motion that takes the surface at ``surface_pose`` to its moved pose (as ``eval`` moves it)."""
-    a = math.radians(tilt_deg)
-    rx = np.array([[1, 0, 0, 0], [0, math.cos(a), -math.sin(a), 0], [0, math.sin(a), math.cos(a), 0], [0, 0, 0, 1.0]])
-    moved = surface_pose @ rx
-    moved[:3, 3] = surface_pose[:3, 3] + offset * surface_pose[:3, 2]
-    return moved @ np.linalg.inv(surface_pose)
+def surface_motion(task: TaskConfig, offset: float, tilt_deg: float) -> np.ndarray:
+    """4x4 world motion that takes ``task``'s surface to where ``eval`` moves it (``displaced_task``)."""
+    moved = displaced_task(task, Disturbances(surface_offset=offset, surface_tilt_deg=tilt_deg))
+    before = pose_matrix(task.surface.pose.xyz, task.surface.pose.rpy_deg)
+    return pose_matrix(moved.surface.pose.xyz, moved.surface.pose.rpy_deg) @ np.linalg.inv(before)
 
 
 def moved_proprio(proprio: torch.Tensor, motion: np.ndarray, robot: RobotModel, slices: dict[str, slice | None],
@@ -96,9 +95,9 @@ def main(argv: list[str] | None = None) -> None:
     mount_tool(robot, task.tool)
     surf = np.asarray(pose_matrix(task.surface.pose.xyz, task.surface.pose.rpy_deg), float)
     normal, plane = surf[:3, 2], surf[:3, :2]
-    motions = {f"offset {args.offset_mm:g} mm": surface_motion(surf, args.offset_mm / 1e3, 0.0),
-               f"tilt {args.tilt_deg:g} deg": surface_motion(surf, 0.0, args.tilt_deg),
-               "both": surface_motion(surf, args.offset_mm / 1e3, args.tilt_deg)}
+    motions = {f"offset {args.offset_mm:g} mm": surface_motion(task, args.offset_mm / 1e3, 0.0),
+               f"tilt {args.tilt_deg:g} deg": surface_motion(task, 0.0, args.tilt_deg),
+               "both": surface_motion(task, args.offset_mm / 1e3, args.tilt_deg)}
     rb = ReplayBuffer.open(args.data, "r")
     for path in args.checkpoints:
         ck = load_checkpoint(path)
@@ -122,8 +121,8 @@ def main(argv: list[str] | None = None) -> None:
 
         own = sample(prop)
         print(f"{path}: {len(idx)} samples")
+        tool = prop[:, -1, slices["tool_pos"]].double().numpy() if slices["tool_pos"] is not None else None
         for name, motion in motions.items():
-            tool = prop[:, -1, slices["tool_pos"]].double().numpy() if slices["tool_pos"] is not None else None
             moved_by = "" if tool is None else \
                 f" (tool moves {np.linalg.norm(tool @ motion[:3, :3].T + motion[:3, 3] - tool, axis=1).mean() * 1e3:.1f} mm)"
             cells = []

@@ -34,9 +34,9 @@ class LinearNormalizer(nn.Module):
             lo, hi = x.min(axis=0), x.max(axis=0)
             if min_range is not None and k in min_range:
                 floor = np.broadcast_to(np.asarray(min_range[k], dtype=np.float64), lo.shape)
-                wide = hi - lo < floor  # only these change: the others keep their fit to the bit
+                widen = hi - lo < floor  # only these change: the others keep their fit to the bit
                 centre = (hi + lo) / 2
-                lo, hi = np.where(wide, centre - floor / 2, lo), np.where(wide, centre + floor / 2, hi)
+                lo, hi = np.where(widen, centre - floor / 2, lo), np.where(widen, centre + floor / 2, hi)
             rng = hi - lo
             small = rng < eps
             scale = np.where(small, 2.0 / eps if k in narrow else 1.0, 2.0 / np.where(small, 1.0, rng))

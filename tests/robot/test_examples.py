@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -145,7 +146,11 @@ def test_proprio_sensitivity_moves_the_surface_as_eval_does_and_parts_pose_from_
     moved = displaced_task(task, Disturbances(surface_offset=0.005, surface_tilt_deg=2.0))
     before = pose_matrix(task.surface.pose.xyz, task.surface.pose.rpy_deg)
     after = pose_matrix(moved.surface.pose.xyz, moved.surface.pose.rpy_deg)
-    np.testing.assert_allclose(mod.surface_motion(before, 0.005, 2.0) @ before, after, atol=1e-9)
+    np.testing.assert_allclose(mod.surface_motion(task, 0.005, 2.0) @ before, after, atol=1e-9)
+    # the motion is rigid and turns the surface's normal by the tilt
+    motion = mod.surface_motion(task, 0.005, 2.0)
+    np.testing.assert_allclose(motion[:3, :3] @ motion[:3, :3].T, np.eye(3), atol=1e-12)
+    assert np.degrees(np.arccos(np.clip(motion[:3, :3] @ before[:3, 2] @ before[:3, 2], -1, 1))) == pytest.approx(2.0)
 
     data = tmp_path / "d.zarr"
     write_synthetic_dataset(data, 3, seed=2, image_size=(16, 16), duration=2.0)
