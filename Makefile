@@ -62,7 +62,7 @@ demos: $(STAMP)
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-$$(case $$t in whiteboard) echo 200;; *) echo 100;; esac)} \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) \
 	  --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
-	  --out data/$$t-iiwa14.zarr; done
+	  --workers 2 --out data/$$t-iiwa14.zarr; done
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \

@@ -16,6 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="iiwa14", help="robot name or YAML (default iiwa14)")
     parser.add_argument("--episodes", type=int, default=2, help="episodes to record (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="recording processes (default 1; demos_per_minute then counts them all)")
 
 
 def _dir_size(path: Path) -> int:
@@ -31,15 +33,16 @@ def run(args: argparse.Namespace) -> list[dict]:
     task = load_task(getattr(args, "task", "whiteboard"))
     robot = load_robot(getattr(args, "robot", "iiwa14"))
     n = int(getattr(args, "episodes", 2))
+    workers = int(getattr(args, "workers", 1))
     sim_time = []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "demos.zarr"
         t0 = time.perf_counter()
         rep = generate_demos(task, robot, n, int(getattr(args, "seed", 0)), out, keep_failed=True,
-                             on_episode=lambda m: sim_time.append(m["duration"]))
+                             on_episode=lambda m: sim_time.append(m["duration"]), workers=workers)
         wall = time.perf_counter() - t0
         size = _dir_size(out)
-    extra = {"task": task.name, "robot": robot.name, "episodes": rep.episodes}
+    extra = {"task": task.name, "robot": robot.name, "episodes": rep.episodes, "workers": workers}
     sim = sum(sim_time)
     return [
         figure("demos", "demos_per_minute", 60.0 * rep.attempts / wall, "1/min", **extra),

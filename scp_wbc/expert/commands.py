@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="dataset directory (zarr)")
     p.add_argument("--keep-failed", action="store_true", help="also store episodes that did not clean the surface")
     p.add_argument("--time-budget", type=float, default=None, help="episode time budget s (default: the task's)")
+    p.add_argument("--workers", type=int_arg, default=1,
+                   help="processes that record episodes at once (default 1); the dataset is the same, bit for "
+                        "bit, as one process writes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
                    dest="controller_option",
@@ -62,7 +65,8 @@ def _demos(args: argparse.Namespace) -> int:
     cfg = EpisodeConfig(time_budget=args.time_budget)
     try:
         rep = generate_demos(task, robot, args.episodes, args.seed, args.out, keep_failed=args.keep_failed,
-                             episode_config=cfg, progress=progress, controller_options=args.controller_option)
+                             episode_config=cfg, progress=progress, controller_options=args.controller_option,
+                             workers=args.workers)
     finally:
         if bar is not None:
             bar.close()

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -97,7 +97,7 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
                    episode_config: EpisodeConfig | None = None, operator_config: OperatorConfig | None = None,
                    progress: Callable[[int, int], None] | None = None,
                    on_episode: Callable[[dict[str, Any]], None] | None = None,
-                   controller_options: list[str] | None = None) -> DemosReport:
+                   controller_options: list[str] | None = None, workers: int = 1) -> DemosReport:
     """Write ``episodes`` scripted demonstrations of ``task`` with ``robot`` to the buffer at ``out``.
 
     Args:
@@ -112,14 +112,20 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
         on_episode: called with each episode's metadata.
         controller_options: the ``KEY=VALUE`` changes applied to ``task.controller`` (recorded in
             the dataset's attributes; the caller applies them).
+        workers: processes that run attempts at once (>= 1). The attempts are still written in
+            order, by this process, so the dataset is the one a single process writes, bit for
+            bit; attempts run ahead of the last one needed are dropped.
 
     Raises:
-        DemosError: ``episodes < 1``; SchemaMismatchError: ``out`` holds another schema or attrs.
+        DemosError: ``episodes < 1`` or ``workers < 1``; SchemaMismatchError: ``out`` holds
+        another schema or attrs.
     """
     import time
 
     if not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise DemosError(f"--episodes must be a positive integer, got {episodes!r}")
+    if not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise DemosError(f"--workers must be a positive integer, got {workers!r}")
     t0 = time.perf_counter()
     cfg = episode_config or EpisodeConfig()
     cfg.images = True
@@ -128,30 +134,107 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
                                      schema)
     have = rb.n_episodes
     metas = rb.attrs["episodes"]
-    attempt = (max(int(m.get("attempt", -1)) for m in metas) + 1) if metas else 0
-    limit = attempt + (max_attempts if max_attempts is not None else 2 * (episodes - have) + 10)
+    first = (max(int(m.get("attempt", -1)) for m in metas) + 1) if metas else 0
+    limit = first + (max_attempts if max_attempts is not None else 2 * (episodes - have) + 10)
+    written = failed = attempts = 0
+    if rb.n_episodes < episodes:
+        setup = (task, robot, seed, cfg, operator_config)
+        results = (_parallel_attempts(setup, first, limit, int(workers)) if workers > 1
+                   else _serial_attempts(setup, first, limit))
+        try:
+            for res in results:
+                attempts += 1
+                meta = dict(res.meta)
+                if not meta["success"]:
+                    failed += 1
+                    if not keep_failed:
+                        continue
+                rb.append_episode(res.low_dim, res.images, res.obs_time, res.obs_index, meta)
+                written += 1
+                if on_episode is not None:
+                    on_episode(meta)
+                if progress is not None:
+                    progress(rb.n_episodes, episodes)
+                if rb.n_episodes >= episodes:
+                    break
+        finally:
+            results.close()  # ends the workers, or closes the plant
+    return DemosReport(Path(out), rb.n_episodes, written, attempts, failed, time.perf_counter() - t0)
+
+
+@dataclass
+class _Attempt:
+    """What one attempt hands to the writer: the buffers of :meth:`ReplayBuffer.append_episode`."""
+
+    low_dim: dict[str, np.ndarray]
+    images: dict[str, np.ndarray]
+    obs_time: np.ndarray
+    obs_index: np.ndarray
+    meta: dict[str, Any]
+
+
+def _run_attempt(plant: Any, q0: np.ndarray, setup: tuple, attempt: int) -> _Attempt:
+    task, robot, seed, cfg, operator_config = setup
+    res = run_episode(task, robot, ExpertMethod(operator_config), seed=episode_seed(seed, attempt), config=cfg,
+                      plant=plant, q0=q0)
+    return _Attempt(res.low_dim, res.images, res.obs_time, res.obs_index, dict(res.meta, attempt=attempt))
+
+
+def _serial_attempts(setup: tuple, first: int, limit: int) -> Iterator[_Attempt]:
+    """Attempts ``first, first + 1, ...`` (< ``limit``) in this process, on one plant."""
+    task, robot, seed = setup[:3]
     plant = prepare_robot_and_plant(robot, task, seed)
-    q0 = start_configuration(robot, task)
-    written = failed = 0
-    attempts = 0
     try:
-        while rb.n_episodes < episodes and attempt < limit:
-            es = episode_seed(seed, attempt)
-            res = run_episode(task, robot, ExpertMethod(operator_config), seed=es, config=cfg, plant=plant, q0=q0)
-            attempts += 1
-            meta = dict(res.meta, attempt=attempt)
-            attempt += 1
-            if not meta["success"] and not keep_failed:
-                failed += 1
-                continue
-            if not meta["success"]:
-                failed += 1
-            rb.append_episode(res.low_dim, res.images, res.obs_time, res.obs_index, meta)
-            written += 1
-            if on_episode is not None:
-                on_episode(meta)
-            if progress is not None:
-                progress(rb.n_episodes, episodes)
+        q0 = start_configuration(robot, task)
+        for attempt in range(first, limit):
+            yield _run_attempt(plant, q0, setup, attempt)
     finally:
         plant.close()
-    return DemosReport(Path(out), rb.n_episodes, written, attempts, failed, time.perf_counter() - t0)
+
+
+_WORKER: dict[str, Any] = {}  # a pool worker's plant and setup (one per process)
+
+
+def _init_worker(setup: tuple, parent_pid: int) -> None:
+    import os
+
+    from scp_wbc.eval.parent_watch import exit_with_parent
+
+    exit_with_parent(parent_pid)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    task, robot, seed = setup[:3]
+    _WORKER.update(setup=setup, plant=prepare_robot_and_plant(robot, task, seed),
+                   q0=start_configuration(robot, task))
+
+
+def _worker_attempt(attempt: int) -> _Attempt:
+    return _run_attempt(_WORKER["plant"], _WORKER["q0"], _WORKER["setup"], attempt)
+
+
+def _parallel_attempts(setup: tuple, first: int, limit: int, workers: int) -> Iterator[_Attempt]:
+    """The attempts of :func:`_serial_attempts`, in the same order, run by ``workers`` spawned
+    processes with at most ``workers`` attempts ahead of the one the writer waits for."""
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                               initargs=(setup, os.getpid()))
+    pending: dict[int, Any] = {}
+    nxt = first
+    try:
+        for attempt in range(first, limit):
+            while nxt < limit and nxt < attempt + workers + 1:
+                pending[nxt] = pool.submit(_worker_attempt, nxt)
+                nxt += 1
+            yield pending.pop(attempt).result()
+    finally:
+        # attempts run ahead of the last one needed (or left by an error) are not waited for
+        procs = list((getattr(pool, "_processes", None) or {}).values()) if pending else []
+        for f in pending.values():
+            f.cancel()
+        pool.shutdown(wait=not procs, cancel_futures=True)
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.join(10.0)

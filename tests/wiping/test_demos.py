@@ -142,10 +142,37 @@ def test_killed_mid_write_reopens_with_complete_episodes_and_resumes(setup, tmp_
     assert rb.episode_ends[0] == n1
 
 
+def test_workers_write_the_dataset_one_process_writes(dataset, setup, tmp_path):
+    """Two worker processes write the single process's dataset, every array bit for bit; the
+    attempt run ahead of the last one needed is dropped and its worker ended."""
+    import multiprocessing as mp
+
+    task, robot = setup
+    one, _ = dataset
+    before = set(mp.active_children())
+    out = tmp_path / "two.zarr"
+    rep = generate_demos(task, robot, 2, 0, out, workers=2)
+    assert rep.episodes == rep.written == rep.attempts == 2 and rep.failed == 0
+    assert set(mp.active_children()) <= before
+    a, b = ReplayBuffer.open(one, "r"), ReplayBuffer.open(out, "r")
+    assert a.fingerprint() == b.fingerprint()  # episode ends, metadata (seeds, wipe counts)
+    for i in range(2):
+        ea, eb = a.get_episode(i), b.get_episode(i)
+        assert sorted(ea.low_dim) == sorted(eb.low_dim) and sorted(ea.images) == sorted(eb.images)
+        for name in ea.low_dim:
+            np.testing.assert_array_equal(ea.low_dim[name], eb.low_dim[name], err_msg=name)
+        for cam in ea.images:
+            np.testing.assert_array_equal(ea.images[cam], eb.images[cam], err_msg=cam)
+        np.testing.assert_array_equal(ea.obs_time, eb.obs_time)
+
+
 def test_bad_input(setup, tmp_path, capsys, small_task_file):
     task, robot = setup
     with pytest.raises(DemosError, match="episodes"):
         generate_demos(task, robot, 0, 0, tmp_path / "x.zarr")
+    with pytest.raises(DemosError, match="workers"):
+        generate_demos(task, robot, 1, 0, tmp_path / "x.zarr", workers=0)
+    assert not (tmp_path / "x.zarr").exists()
     other = tmp_path / "other.zarr"
     ReplayBuffer.create(other, {"task": "x"}, demos_schema(6, ["front"], (32, 32)))
     with pytest.raises(SchemaMismatchError):
