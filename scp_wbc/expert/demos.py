@@ -17,7 +17,8 @@ import numpy as np
 
 from scp_wbc.config import ConfigError
 from scp_wbc.data.replay_buffer import ReplayBuffer, SchemaMismatchError, demos_schema
-from scp_wbc.expert.episode import EpisodeConfig, ExpertMethod, prepare_robot_and_plant, run_episode, start_configuration
+from scp_wbc.expert.episode import (EpisodeConfig, EpisodeResult, ExpertMethod, prepare_robot_and_plant, run_episode,
+                                    start_configuration)
 from scp_wbc.expert.operator import OperatorConfig
 
 
@@ -162,25 +163,15 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
     return DemosReport(Path(out), rb.n_episodes, written, attempts, failed, time.perf_counter() - t0)
 
 
-@dataclass
-class _Attempt:
-    """What one attempt hands to the writer: the buffers of :meth:`ReplayBuffer.append_episode`."""
-
-    low_dim: dict[str, np.ndarray]
-    images: dict[str, np.ndarray]
-    obs_time: np.ndarray
-    obs_index: np.ndarray
-    meta: dict[str, Any]
-
-
-def _run_attempt(plant: Any, q0: np.ndarray, setup: tuple, attempt: int) -> _Attempt:
+def _run_attempt(plant: Any, q0: np.ndarray, setup: tuple, attempt: int) -> EpisodeResult:
     task, robot, seed, cfg, operator_config = setup
     res = run_episode(task, robot, ExpertMethod(operator_config), seed=episode_seed(seed, attempt), config=cfg,
                       plant=plant, q0=q0)
-    return _Attempt(res.low_dim, res.images, res.obs_time, res.obs_index, dict(res.meta, attempt=attempt))
+    res.meta = dict(res.meta, attempt=attempt)
+    return res
 
 
-def _serial_attempts(setup: tuple, first: int, limit: int) -> Iterator[_Attempt]:
+def _serial_attempts(setup: tuple, first: int, limit: int) -> Iterator[EpisodeResult]:
     """Attempts ``first, first + 1, ...`` (< ``limit``) in this process, on one plant."""
     task, robot, seed = setup[:3]
     plant = prepare_robot_and_plant(robot, task, seed)
@@ -192,49 +183,76 @@ def _serial_attempts(setup: tuple, first: int, limit: int) -> Iterator[_Attempt]
         plant.close()
 
 
-_WORKER: dict[str, Any] = {}  # a pool worker's plant and setup (one per process)
-
-
-def _init_worker(setup: tuple, parent_pid: int) -> None:
+def _worker_main(setup: tuple, tasks: Any, results: Any, parent_pid: int) -> None:
+    """A recording process: runs the attempts it is handed until it gets None, and puts
+    ``(attempt, result, error)`` on ``results`` (the traceback's text where the attempt raised)."""
     import os
+    import traceback
 
     from scp_wbc.eval.parent_watch import exit_with_parent
 
     exit_with_parent(parent_pid)
     os.environ.setdefault("MUJOCO_GL", "egl")
     task, robot, seed = setup[:3]
-    _WORKER.update(setup=setup, plant=prepare_robot_and_plant(robot, task, seed),
-                   q0=start_configuration(robot, task))
+    plant = prepare_robot_and_plant(robot, task, seed)
+    q0 = start_configuration(robot, task)
+    try:
+        while (attempt := tasks.get()) is not None:
+            try:
+                results.put((attempt, _run_attempt(plant, q0, setup, attempt), None))
+            except Exception:  # noqa: BLE001 - handed to the writer, which raises it
+                results.put((attempt, None, traceback.format_exc()))
+    finally:
+        plant.close()
 
 
-def _worker_attempt(attempt: int) -> _Attempt:
-    return _run_attempt(_WORKER["plant"], _WORKER["q0"], _WORKER["setup"], attempt)
-
-
-def _parallel_attempts(setup: tuple, first: int, limit: int, workers: int) -> Iterator[_Attempt]:
+def _parallel_attempts(setup: tuple, first: int, limit: int, workers: int) -> Iterator[EpisodeResult]:
     """The attempts of :func:`_serial_attempts`, in the same order, run by ``workers`` spawned
-    processes with at most ``workers`` attempts ahead of the one the writer waits for."""
+    processes with at most ``workers`` attempts ahead of the one the writer waits for. The
+    processes are ended when the writer stops (attempts run ahead are dropped).
+
+    Raises:
+        DemosError: an attempt raised in a worker, or a worker ended on its own.
+    """
     import multiprocessing as mp
     import os
-    from concurrent.futures import ProcessPoolExecutor
+    import queue
 
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
-                               initargs=(setup, os.getpid()))
-    pending: dict[int, Any] = {}
+    ctx = mp.get_context("spawn")
+    tasks, results = ctx.Queue(), ctx.Queue()
+    procs = [ctx.Process(target=_worker_main, args=(setup, tasks, results, os.getpid()), daemon=True,
+                         name=f"demos-worker-{i}") for i in range(workers)]
+    for p in procs:
+        p.start()
+    done: dict[int, EpisodeResult] = {}
     nxt = first
     try:
         for attempt in range(first, limit):
             while nxt < limit and nxt < attempt + workers + 1:
-                pending[nxt] = pool.submit(_worker_attempt, nxt)
+                tasks.put(nxt)
                 nxt += 1
-            yield pending.pop(attempt).result()
+            while attempt not in done:
+                try:
+                    a, res, error = results.get(timeout=1.0)
+                except queue.Empty:
+                    dead = [p for p in procs if p.exitcode is not None]
+                    if dead:
+                        raise DemosError(f"demonstration worker {dead[0].name} ended with exit code "
+                                         f"{dead[0].exitcode} before attempt {attempt} came back") from None
+                    continue
+                if error is not None:
+                    raise DemosError(f"attempt {a} failed in a demonstration worker:\n{error}")
+                done[a] = res
+            yield done.pop(attempt)
     finally:
-        # attempts run ahead of the last one needed (or left by an error) are not waited for
-        procs = list((getattr(pool, "_processes", None) or {}).values()) if pending else []
-        for f in pending.values():
-            f.cancel()
-        pool.shutdown(wait=not procs, cancel_futures=True)
         for p in procs:
-            p.terminate()
+            if p.exitcode is None:
+                p.terminate()
         for p in procs:
             p.join(10.0)
+            if p.exitcode is None:
+                p.kill()
+                p.join()
+        for q in (tasks, results):
+            q.cancel_join_thread()  # what is left in them was for the workers just ended
+            q.close()
