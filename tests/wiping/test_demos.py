@@ -166,6 +166,21 @@ def test_workers_write_the_dataset_one_process_writes(dataset, setup, tmp_path):
         np.testing.assert_array_equal(ea.obs_time, eb.obs_time)
 
 
+def test_a_worker_that_cannot_record_is_an_error_and_writes_nothing(setup, tmp_path):
+    """A worker that cannot build its plant ends; the writer says so and the dataset stays empty."""
+    import copy
+    import multiprocessing as mp
+
+    task, robot = setup
+    broken = copy.deepcopy(task)
+    broken.surface.type = "no-such-surface"  # only the workers build a plant from it
+    out = tmp_path / "broken.zarr"
+    with pytest.raises(DemosError, match="worker demos-worker-[01] ended with exit code"):
+        generate_demos(broken, robot, 2, 0, out, workers=2)
+    assert not mp.active_children()
+    assert ReplayBuffer.open(out, "r").n_episodes == 0
+
+
 def test_bad_input(setup, tmp_path, capsys, small_task_file):
     task, robot = setup
     with pytest.raises(DemosError, match="episodes"):
