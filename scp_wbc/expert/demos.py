@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, NamedTuple
 
 import numpy as np
 
@@ -139,13 +139,13 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
     limit = first + (max_attempts if max_attempts is not None else 2 * (episodes - have) + 10)
     written = failed = attempts = 0
     if rb.n_episodes < episodes:
-        setup = (task, robot, seed, cfg, operator_config)
+        setup = _Setup(task, robot, seed, cfg, operator_config)
         results = (_parallel_attempts(setup, first, limit, int(workers)) if workers > 1
                    else _serial_attempts(setup, first, limit))
         try:
             for res in results:
                 attempts += 1
-                meta = dict(res.meta)
+                meta = res.meta
                 if not meta["success"]:
                     failed += 1
                     if not keep_failed:
@@ -163,27 +163,35 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
     return DemosReport(Path(out), rb.n_episodes, written, attempts, failed, time.perf_counter() - t0)
 
 
-def _run_attempt(plant: Any, q0: np.ndarray, setup: tuple, attempt: int) -> EpisodeResult:
-    task, robot, seed, cfg, operator_config = setup
-    res = run_episode(task, robot, ExpertMethod(operator_config), seed=episode_seed(seed, attempt), config=cfg,
-                      plant=plant, q0=q0)
+class _Setup(NamedTuple):
+    """What every attempt of one dataset shares (pickled to each worker)."""
+
+    task: Any
+    robot: Any
+    seed: int
+    config: EpisodeConfig
+    operator: OperatorConfig | None
+
+
+def _run_attempt(plant: Any, q0: np.ndarray, setup: _Setup, attempt: int) -> EpisodeResult:
+    res = run_episode(setup.task, setup.robot, ExpertMethod(setup.operator), seed=episode_seed(setup.seed, attempt),
+                      config=setup.config, plant=plant, q0=q0)
     res.meta = dict(res.meta, attempt=attempt)
     return res
 
 
-def _serial_attempts(setup: tuple, first: int, limit: int) -> Iterator[EpisodeResult]:
+def _serial_attempts(setup: _Setup, first: int, limit: int) -> Iterator[EpisodeResult]:
     """Attempts ``first, first + 1, ...`` (< ``limit``) in this process, on one plant."""
-    task, robot, seed = setup[:3]
-    plant = prepare_robot_and_plant(robot, task, seed)
+    plant = prepare_robot_and_plant(setup.robot, setup.task, setup.seed)
     try:
-        q0 = start_configuration(robot, task)
+        q0 = start_configuration(setup.robot, setup.task)
         for attempt in range(first, limit):
             yield _run_attempt(plant, q0, setup, attempt)
     finally:
         plant.close()
 
 
-def _worker_main(setup: tuple, tasks: Any, results: Any, parent_pid: int) -> None:
+def _worker_main(setup: _Setup, tasks: Any, results: Any, parent_pid: int) -> None:
     """A recording process: runs the attempts it is handed until it gets None, and puts
     ``(attempt, result, error)`` on ``results`` (the traceback's text where the attempt raised)."""
     import os
@@ -193,9 +201,8 @@ def _worker_main(setup: tuple, tasks: Any, results: Any, parent_pid: int) -> Non
 
     exit_with_parent(parent_pid)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    task, robot, seed = setup[:3]
-    plant = prepare_robot_and_plant(robot, task, seed)
-    q0 = start_configuration(robot, task)
+    plant = prepare_robot_and_plant(setup.robot, setup.task, setup.seed)
+    q0 = start_configuration(setup.robot, setup.task)
     try:
         while (attempt := tasks.get()) is not None:
             try:
@@ -206,7 +213,7 @@ def _worker_main(setup: tuple, tasks: Any, results: Any, parent_pid: int) -> Non
         plant.close()
 
 
-def _parallel_attempts(setup: tuple, first: int, limit: int, workers: int) -> Iterator[EpisodeResult]:
+def _parallel_attempts(setup: _Setup, first: int, limit: int, workers: int) -> Iterator[EpisodeResult]:
     """The attempts of :func:`_serial_attempts`, in the same order, run by ``workers`` spawned
     processes with at most ``workers`` attempts ahead of the one the writer waits for. The
     processes are ended when the writer stops (attempts run ahead are dropped).
