@@ -125,7 +125,7 @@ def test_tangential_lag_measures_the_lag_in_the_tool_plane(tmp_path):
     assert "1 logs, tool off its reference in contact: median 4.00 mm, p95 4.00 mm" in out
 
 
-def test_proprio_sensitivity_moves_the_surface_as_eval_does_and_parts_pose_from_joints(tmp_path):
+def test_proprio_sensitivity_moves_the_surface_as_eval_does_and_parts_pose_from_joints(tmp_path, tiny_config):
     """The example's rigid motion takes the whiteboard to the pose ``eval`` moves it to; a policy
     blind to the joints moves 0 under the joint motion, one blind to the tool pose 0 under the pose
     motion, and the offset moves the recorded tool by as much (a large motion: the untrained policy
@@ -134,7 +134,6 @@ def test_proprio_sensitivity_moves_the_surface_as_eval_does_and_parts_pose_from_
 
     from scp_wbc.data.synthetic import write_synthetic_dataset
     from scp_wbc.eval.runner import Disturbances, displaced_task
-    from scp_wbc.policy.config import apply_overrides, preset
     from scp_wbc.policy.train import train
     from scp_wbc.sim.surfaces import pose_matrix
     from scp_wbc.sim.task import load_task
@@ -154,15 +153,11 @@ def test_proprio_sensitivity_moves_the_surface_as_eval_does_and_parts_pose_from_
 
     data = tmp_path / "d.zarr"
     write_synthetic_dataset(data, 3, seed=2, image_size=(16, 16), duration=2.0)
-    tiny = ["encoder.cameras=[wrist,front]", "encoder.image_size=[16,16]", "encoder.crop=[12,12]", "encoder.width=4",
-            "encoder.feature_dim=8", "encoder.num_keypoints=4", "encoder.proprio_hidden=16", "encoder.proprio_dim=8",
-            "denoiser.down_dims=[16,32]", "denoiser.step_embed_dim=8", "train.batch_size=8", "train.steps=2",
-            "train.warmup_steps=1", "train.val_every=2", "train.val_batches=1", "train.ckpt_every=2",
-            "diffusion.inference_steps=4"]
     paths = {}
     for name, keys in (("pose", "[tool_pos,tool_rot6d]"), ("joints", "[joint_pos]")):
         paths[name] = tmp_path / f"{name}.pt"
-        train(data, apply_overrides(preset("cpu"), [*tiny, f"encoder.proprio={keys}"]), paths[name], progress=False)
+        cfg = tiny_config("train.steps=2", "train.warmup_steps=1", "diffusion.inference_steps=4", f"encoder.proprio={keys}")
+        train(data, cfg, paths[name], progress=False)
     out = run_example("proprio_sensitivity.py", str(data), str(paths["pose"]), str(paths["joints"]), "--task",
                       "whiteboard", "--samples", "8", "--offset-mm", "100", "--tilt-deg", "30", cwd=tmp_path)
     blocks = out.split(f"{paths['joints']}: 8 samples")
