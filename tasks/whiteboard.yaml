@@ -48,4 +48,7 @@ cameras: {size: [96, 96], names: [wrist, front, side], framing: 0.75}
 # the surface are held on it (fading out to free space at 6 cm), unless the policy predicts less
 # than 2 N there: then it is a lift between stains (off the surface above 0.8-2 cm). The tool
 # stays off at most 4 s (the demonstrations' lifts last up to 3.6 s), then SCP puts it back on.
-scp: {free_distance: [0.03, 0.06], lift_force: 2.0, lift_time: 4.0}
+# The primitive's bend limit (m/s^2) slows the reference ahead of the sharp turns and reversals
+# the board's short strokes make at hand-overs (README, "The bend limit"); off, SCP's tool peaks
+# above DP's here (5.19 against 4.89 m/s^2 on 40 trials), with it at 4.18.
+scp: {free_distance: [0.03, 0.06], lift_force: 2.0, lift_time: 4.0, primitive: {max_accel: 4.5}}

@@ -228,6 +228,31 @@ def read_trials(path: Path) -> dict[tuple[int, int], dict[str, Any]]:
     return done
 
 
+#: the controller and method configurations an evaluation's trials ran with, task file included
+RESOLVED_FILE = "resolved.json"
+
+
+def _check_resolved(path: Path, resolved: dict[str, Any]) -> None:
+    """Record ``resolved`` (the controller and method configs) in ``path``, or check it against the
+    record an earlier run of the same evaluation left there. The spec names a task file; this record
+    holds what its ``controller:`` and ``scp:`` sections gave, so a task file edited between two runs
+    of one evaluation is an error rather than two configurations mixed in one ``trials.jsonl``.
+    A directory from before the record gets it now."""
+    now = json.loads(json.dumps(resolved, default=float))  # as it reads back from disk
+    if path.is_file():
+        try:
+            before = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc}); it records what this evaluation ran with") from None
+        changed = [k for k in now if before.get(k) != now[k]]
+        if changed:
+            raise ValueError(f"{path.parent} ran with another {' and '.join(changed)} configuration than "
+                             f"the task file and defaults give now (recorded in {path.name}; the task file "
+                             "or a default changed since); use another --out")
+        return
+    path.write_text(json.dumps(now, indent=1))
+
+
 def _done_trials(path: Path, spec: EvalSpec) -> dict[tuple[int, int], dict[str, Any]]:
     return {key: rec for key, rec in read_trials(path).items() if key[0] < spec.groups and key[1] < spec.trials}
 
@@ -270,6 +295,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
                              f"{old.get('contact_frame')}, controller options {old.get('controller_options')} on the "
                              f"controller defaults of revision {old.get('controller_defaults')}); "
                              "use another --out")
+    _check_resolved(out / RESOLVED_FILE, {"controller": controller, "method": method_cfg})
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"
     done = _done_trials(lines_path, spec)

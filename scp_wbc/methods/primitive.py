@@ -57,18 +57,19 @@ class PrimitiveConfig:
 
 #: Revision of :class:`PrimitiveConfig`'s defaults. An evaluation recorded under an earlier one
 #: (its ``spec.json``) runs again with :func:`primitive_defaults_options`.
-PRIMITIVE_DEFAULTS = 3
+PRIMITIVE_DEFAULTS = 4
 _DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {1: ("primitive.max_accel=null",), 2: ("primitive.max_accel=3.0",),
-                                                3: ()}
+                                                3: ("primitive.max_accel=null",), 4: ()}
 #: the methods that execute intents through a :class:`PrimitiveConfig` (key ``primitive``)
 PRIMITIVE_METHODS = ("scp", "mdp")
 
 
 def primitive_defaults_options(revision: int, method: str) -> list[str]:
     """The ``KEY=VALUE`` method options that turn today's primitive defaults into those of
-    ``revision`` for ``method``: 1, before the bend limit ``max_accel`` existed (as today: off);
-    2, the bend limit on at 3 m/s^2 by default; 3, today's (off unless asked for). Methods without
-    a primitive get none.
+    ``revision`` for ``method``: 1, before the bend limit ``max_accel`` existed (off); 2, the bend
+    limit on at 3 m/s^2 by default; 3, off everywhere (no task file set it); 4, today's: off unless
+    the task file's ``scp.primitive`` (the whiteboard's: 4.5 m/s^2) or an option sets it. Methods
+    without a primitive get none.
 
     Raises:
         ValueError: an unknown revision.

@@ -18,12 +18,13 @@ _SPEC = {"task": "whiteboard", "robot": "iiwa14", "groups": 1, "trials": 1, "see
 
 
 def test_each_revision_names_the_options_that_restore_it():
-    assert PRIMITIVE_DEFAULTS == 3 and EvalSpec("t", "r", "m").primitive_defaults == PRIMITIVE_DEFAULTS
+    assert PRIMITIVE_DEFAULTS == 4 and EvalSpec("t", "r", "m").primitive_defaults == PRIMITIVE_DEFAULTS
     assert PrimitiveConfig().max_accel is None
     for method in ("scp", "mdp"):
         assert primitive_defaults_options(1, method) == ["primitive.max_accel=null"]
         assert primitive_defaults_options(2, method) == ["primitive.max_accel=3.0"]
-        assert primitive_defaults_options(3, method) == []
+        assert primitive_defaults_options(3, method) == ["primitive.max_accel=null"]
+        assert primitive_defaults_options(4, method) == []
     for method in ("dp", "acp", "expert"):  # no primitive: nothing to restore
         assert primitive_defaults_options(2, method) == []
     with pytest.raises(ValueError, match="revision 9"):
@@ -31,16 +32,22 @@ def test_each_revision_names_the_options_that_restore_it():
 
 
 @pytest.mark.parametrize("method", ["scp", "mdp"])
-@pytest.mark.parametrize("revision, limit", [(None, None), (2, 3.0), (3, None)])
+@pytest.mark.parametrize("revision, limit", [(None, None), (2, 3.0), (3, None), (4, "task")])
 def test_a_spec_runs_with_the_bend_limit_of_its_revision(tmp_path, method, revision, limit):
+    """Under revision 4 the whiteboard's task file sets SCP's bend limit (4.5 m/s^2); MDP takes
+    no task section, and the other tasks set none."""
     spec = dict(_SPEC, method=method)
     if revision is not None:  # None: written before the key
         spec["primitive_defaults"] = revision
     (tmp_path / "spec.json").write_text(json.dumps(spec))
     old = load_spec(tmp_path)
     assert old.primitive_defaults == (revision or 1)
-    assert resolved_method("whiteboard", method, old.effective_method_options())["primitive"]["max_accel"] == limit
-    assert resolved_method("whiteboard", method, [])["primitive"]["max_accel"] is None
+    today = 4.5 if method == "scp" else None
+    expected = today if limit == "task" else limit
+    assert resolved_method("whiteboard", method, old.effective_method_options())["primitive"]["max_accel"] == expected
+    assert resolved_method("whiteboard", method, [])["primitive"]["max_accel"] == today
+    for task in ("freeform", "windscreen"):
+        assert resolved_method(task, method, [])["primitive"]["max_accel"] is None
     assert resolved_method("whiteboard", "dp", []) is None
 
 
@@ -70,15 +77,47 @@ def test_a_resume_compares_the_method_not_its_spelling(tmp_path):
         evaluate(EvalSpec(**base), tmp_path, progress=False)
     assert not (tmp_path / "trials.jsonl").exists()
     rec = evaluate(EvalSpec(**base, method_options=["primitive.max_accel=3"]), tmp_path, progress=False)
-    assert rec["config"]["primitive_defaults"] == 3
+    assert rec["config"]["primitive_defaults"] == 4
     assert rec["config"]["method_options"] == ["primitive.max_accel=3"]
     assert len((tmp_path / "trials.jsonl").read_text().splitlines()) == 1
     now = load_spec(tmp_path)
-    assert (now.primitive_defaults, now.effective_method_options()) == (3, ["primitive.max_accel=3"])
-    with pytest.raises(ValueError, match="primitive defaults of revision 3"):
+    assert (now.primitive_defaults, now.effective_method_options()) == (4, ["primitive.max_accel=3"])
+    with pytest.raises(ValueError, match="primitive defaults of revision 4"):
         evaluate(EvalSpec(**base), tmp_path, progress=False)
     # a spec from before the key ran without the limit, as today's default does: the same method
     old = tmp_path / "old"
     old.mkdir()
     (old / "spec.json").write_text(json.dumps(dict(_SPEC, method="mdp")))
-    assert evaluate(EvalSpec(**base), old, progress=False)["config"]["primitive_defaults"] == 3
+    assert evaluate(EvalSpec(**base), old, progress=False)["config"]["primitive_defaults"] == 4
+
+
+def test_a_task_file_edited_between_two_runs_of_an_evaluation_is_refused(tmp_path):
+    """``resolved.json`` records the controller and method configs the task file gave; a resume
+    after its ``scp:`` or ``controller:`` section changed fails before any trial runs, and goes
+    on once the file is back."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "tasks" / "whiteboard.yaml").read_text()
+    assert "primitive: {max_accel: 4.5}" in text and "posture: {weight: 0.001," in text
+    task = tmp_path / "whiteboard.yaml"
+    task.write_text(text)
+    base = dict(task=str(task), robot="iiwa14", method="scp", groups=1, trials=1, time_budget=0.2,
+                keep_logs_per_group=0)
+    out = tmp_path / "ev"
+    evaluate(EvalSpec(**base), out, progress=False)
+    lines = out / "trials.jsonl"
+    resolved = json.loads((out / "resolved.json").read_text())
+    assert resolved["method"]["primitive"]["max_accel"] == 4.5 and resolved["controller"]["posture"]["weight"] == 0.001
+    more = EvalSpec(**dict(base, trials=2))
+    for edit, which in (("primitive: {max_accel: 3.0}", "method"), ("posture: {weight: 0.002,", "controller")):
+        old = "primitive: {max_accel: 4.5}" if which == "method" else "posture: {weight: 0.001,"
+        task.write_text(text.replace(old, edit))
+        with pytest.raises(ValueError, match=f"another {which} configuration"):
+            evaluate(more, out, progress=False)
+        assert len(lines.read_text().splitlines()) == 1
+    task.write_text(text)
+    evaluate(more, out, progress=False)
+    assert len(lines.read_text().splitlines()) == 2
+    (out / "resolved.json").write_text("{")
+    with pytest.raises(ValueError, match="resolved.json: not valid JSON"):
+        evaluate(more, out, progress=False)
