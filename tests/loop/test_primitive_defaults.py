@@ -1,6 +1,7 @@
 """Revisions of the primitive defaults: what an evaluation recorded under an earlier one runs with."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -95,8 +96,6 @@ def test_a_task_file_edited_between_two_runs_of_an_evaluation_is_refused(tmp_pat
     """``resolved.json`` records the controller and method configs the task file gave; a resume
     after its ``scp:`` or ``controller:`` section changed fails before any trial runs, and goes
     on once the file is back."""
-    from pathlib import Path
-
     text = (Path(__file__).resolve().parents[2] / "tasks" / "whiteboard.yaml").read_text()
     assert "primitive: {max_accel: 4.5}" in text and "posture: {weight: 0.001," in text
     task = tmp_path / "whiteboard.yaml"
