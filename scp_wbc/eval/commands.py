@@ -44,7 +44,8 @@ def results_record(task_arg: str, robot_arg: str, method: str, summary: dict[str
     rec = {"task": _name(task_arg), "robot": _name(robot_arg), "method": method}
     rec.update({k: summary.get(k) for k in ("success_mean", "success_std", "awt", "sae_pos_mm", "sae_ori_deg",
                                            "peak_acc", "unsafe_events", "trials")})
-    rec.update({k: summary.get(k) for k in ("groups", "contact_loss", "curvature_mean", "peak_force", "clean_time")})
+    rec.update({k: summary.get(k) for k in ("groups", "peak_acc_median", "contact_loss", "curvature_mean", "peak_force",
+                                           "clean_time")})
     rec.update({k: summary.get(k) for k in ("failures", "cells_left_median", "cleaned_fraction", "residue_unseen")})
     rec.update({"seed": int(seed), "config": config, "version": __version__})
     return rec

@@ -476,6 +476,7 @@ def _eval_closed_loop(args: argparse.Namespace) -> int:
         return 2
     print(f"{rec['task']}/{rec['robot']}/{rec['method']}: success {rec['success_mean']:.2f} +- "
           f"{rec['success_std']:.2f} over {rec.get('groups')} groups x {args.trials}, AWT {_f(rec['awt'])}, "
-          f"SAE {_f(rec['sae_pos_mm'])} mm / {_f(rec['sae_ori_deg'])} deg, peak acc {_f(rec['peak_acc'])}, "
-          f"unsafe {rec['unsafe_events']} -> {Path(args.out) / 'results.json'}")
+          f"SAE {_f(rec['sae_pos_mm'])} mm / {_f(rec['sae_ori_deg'])} deg, peak acc {_f(rec['peak_acc'])} "
+          f"(median {_f(rec.get('peak_acc_median'))}), unsafe {rec['unsafe_events']} "
+          f"-> {Path(args.out) / 'results.json'}")
     return 0

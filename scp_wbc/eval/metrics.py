@@ -304,12 +304,19 @@ def _nanmean(xs: Sequence[float]) -> float | None:
     return float(a.mean()) if a.size else None
 
 
+def _nanmedian(xs: Sequence[float]) -> float | None:
+    a = np.asarray([x for x in xs if x is not None], float)
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if a.size else None
+
+
 def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
     """Paper-style summary over groups of trials (fixed stain layout per group).
 
     ``success_mean`` / ``success_std``: mean and std over groups of the per-group success rate;
     ``awt``: mean wipe times over successful trials (``None`` if none); SAE means are over all
-    trials' in-contact means; ``peak_acc`` the mean over trials of each trial's peak;
+    trials' in-contact means; ``peak_acc`` the mean over trials of each trial's peak (m/s^2),
+    ``peak_acc_median`` their median (a few lift-off spikes move the mean);
     ``failures``, ``cells_left_median``, ``cleaned_fraction``: see :func:`failure_summary`;
     ``residue_unseen``: failed trials whose residue no policy camera showed at the end
     (``residue_px == 0``), None unless every failed trial recorded it.
@@ -323,6 +330,7 @@ def aggregate(groups: Sequence[Sequence[TrialMetrics]]) -> dict[str, Any]:
         "sae_pos_mm": _nanmean([m.sae_pos_mm for m in flat]),
         "sae_ori_deg": _nanmean([m.sae_ori_deg for m in flat]),
         "peak_acc": _nanmean([m.peak_acc for m in flat]),
+        "peak_acc_median": _nanmedian([m.peak_acc for m in flat]),
         "curvature_mean": _nanmean([m.curvature_mean for m in flat]),
         "contact_loss": _nanmean([m.contact_loss for m in flat]),
         "peak_force": _nanmean([m.peak_force for m in flat]),

@@ -14,7 +14,7 @@ import pytest
 from scp_wbc.cli import main
 
 FIELDS = ("task", "robot", "method", "success_mean", "success_std", "awt", "sae_pos_mm", "sae_ori_deg",
-          "peak_acc", "unsafe_events", "trials", "seed", "config", "version")
+          "peak_acc", "peak_acc_median", "unsafe_events", "trials", "seed", "config", "version")
 
 
 def test_run_without_checkpoint_names_the_commands(tmp_path, capsys):
@@ -63,6 +63,8 @@ def test_eval_closed_loop_resumes_and_reports(tmp_path):
     assert len(lines) == 2
     rec = json.loads((out / "results.json").read_text())[0]
     assert all(k in rec for k in FIELDS) and rec["trials"] == 2
+    peaks = [json.loads(line)["peak_acc"] for line in lines]
+    assert rec["peak_acc"] == pytest.approx(np.mean(peaks)) and rec["peak_acc_median"] == pytest.approx(np.median(peaks))
     # a second call finds both trials done and runs nothing new
     assert main(args) == 0
     assert len((out / "trials.jsonl").read_text().splitlines()) == 2

@@ -1,5 +1,7 @@
 """Metrics on hand-made run logs give hand-computed values."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -106,6 +108,11 @@ def test_aggregate_over_groups():
     assert s["success_std"] == pytest.approx(0.25)
     assert s["awt"] == pytest.approx(1.5)
     assert s["trials"] == 4 and s["groups"] == 2
+    # peak accelerations (m/s^2): the mean over trials of each trial's peak, and their median
+    peaks = [replace(good, peak_acc=a) for a in (1.0, 2.0, 9.0)]
+    s = aggregate([peaks[:2], peaks[2:]])
+    assert s["peak_acc"] == pytest.approx(4.0) and s["peak_acc_median"] == pytest.approx(2.0)
+    assert aggregate([[replace(good, peak_acc=float("nan"))]])["peak_acc_median"] is None
 
 
 def test_failure_mode_splits_stalls_by_contact_after_the_last_removal():
