@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from scp_wbc.config import ConfigError
 from scp_wbc.eval.runner import ClosedLoop, Disturbances, EpisodeResult, LoopConfig, to_run_log
 from scp_wbc.methods.registry import LEARNED, METHODS, UnknownMethodError, make_method
 
@@ -67,11 +68,12 @@ class TrialSetup:
 
 def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | None = None,
                demos: str | Path | None = None, ee_frame: str | None = None,
-               method_options: list[str] | tuple[str, ...] = ()) -> TrialSetup:
+               method_options: list[str] | tuple[str, ...] = (), inference_steps: int | None = None) -> TrialSetup:
     """Load task, robot, policy (learned methods) and the demonstration prior (SCP).
 
     ``method_options``: ``KEY=VALUE`` overrides of the method's config (see :func:`method_config`),
-    checked here before anything heavy is loaded.
+    checked here before anything heavy is loaded. ``inference_steps``: DDIM steps per inference
+    (None: the checkpoint's ``diffusion.inference_steps``; a learned method only).
 
     ``task`` / ``robot``: a name in ``tasks/`` / ``robots/``, a YAML path, or an already loaded
     TaskConfig / RobotModel.
@@ -83,6 +85,7 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
 
     if method not in METHODS:
         raise UnknownMethodError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    _policy_method(method, inference_steps)
     task_cfg = load_task(task) if isinstance(task, (str, Path)) else task
     config = method_config(method, method_options, task_cfg)
     robot_model = load_robot(robot, ee_frame=ee_frame) if isinstance(robot, (str, Path)) else robot
@@ -105,6 +108,8 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
                                   f"placements than task {task_cfg.name!r} renders ({'; '.join(bad)}); run it "
                                   f"with the task file its demonstrations were made with")
         setup.policy = ck.deployed().eval()
+        if inference_steps is not None:
+            setup.policy.set_inference_steps(inference_steps)
         if method == "scp":
             from scp_wbc.methods.demo_prior import prior_for_checkpoint
 
@@ -113,6 +118,22 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
                 demos = cand if cand.exists() else None
             setup.prior = prior_for_checkpoint(setup.checkpoint, demos)
     return setup
+
+
+def _policy_method(method: str, inference_steps: int | None) -> None:
+    if inference_steps is not None and method not in LEARNED:
+        raise ConfigError(f"inference steps: method {method!r} runs no policy (only {', '.join(LEARNED)} do)")
+
+
+def check_inference_steps(method: str, inference_steps: int | None, checkpoint: str | Path | None) -> None:
+    """Raise ConfigError unless ``method`` can run ``inference_steps`` DDIM steps with the policy
+    of ``checkpoint`` (None steps: always); what :func:`load_setup` would refuse, checked before an
+    evaluation writes anything."""
+    _policy_method(method, inference_steps)
+    if inference_steps is not None and checkpoint is not None:
+        from scp_wbc.policy.checkpoint import load_checkpoint
+
+        load_checkpoint(checkpoint).deployed().set_inference_steps(inference_steps)
 
 
 def method_config(method: str, options: list[str] | tuple[str, ...], task: Any = None) -> Any:
@@ -126,7 +147,7 @@ def method_config(method: str, options: list[str] | tuple[str, ...], task: Any =
     Raises:
         ConfigError: options for a method without a config, or an unknown key / bad value.
     """
-    from scp_wbc.config import ConfigError, apply_overrides
+    from scp_wbc.config import apply_overrides
 
     if method == "mdp":
         from scp_wbc.methods.mdp import MDPConfig

@@ -56,6 +56,13 @@ def _add_method_options(p: argparse.ArgumentParser) -> None:
                         "scp_wbc.methods.mdp.MDPConfig; repeatable)")
 
 
+def _add_policy_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--inference-steps", type=int, default=None, metavar="N",
+                   help="DDIM denoising steps per inference for scp/dp/mdp/acp (default: the checkpoint's "
+                        "diffusion.inference_steps, 16 in both presets; at most its train_steps); inference "
+                        "time grows in proportion")
+
+
 def _add_loop_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("controller")
     g.add_argument("--contact-frame", choices=CONTACT_FRAMES, default=None,
@@ -106,12 +113,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.add_argument("--from-eval", default=None, metavar="DIR",
                    help="re-run one trial of the evaluation in DIR (with --trial G K): its task, robot, method, "
-                        "checkpoint, seed, latency, budget, disturbances, method, controller options and contact "
-                        "frame from DIR/spec.json (--method-option and --controller-option add to them, "
-                        "--contact-frame replaces it)")
+                        "checkpoint, seed, latency, budget, disturbances, method and controller options, contact "
+                        "frame and inference steps from DIR/spec.json (--method-option and --controller-option "
+                        "add to them, --contact-frame and --inference-steps replace theirs)")
     p.add_argument("--trial", type=int, nargs=2, default=None, metavar=("G", "K"),
                    help="with --from-eval: group G, trial K (the stain layout and episode seed of that trial)")
     _add_method_options(p)
+    _add_policy_options(p)
     _add_world_options(p)
     _add_loop_options(p)
     p.set_defaults(func=_run)
@@ -215,7 +223,8 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
           time_budget: float | None, latency: Any, out: Path, viz: bool, replay: bool, ee_frame: str | None,
           disturbances: dict[str, Any], method_options: list[str] | None = None, layout: Any = None,
           extra_meta: dict[str, Any] | None = None, contact_frame: str = "tool",
-          controller_options: list[str] | None = None) -> tuple[dict[str, Any], Any, Any]:
+          controller_options: list[str] | None = None,
+          inference_steps: int | None = None) -> tuple[dict[str, Any], Any, Any]:
     from scp_wbc import __version__, numerics
     from scp_wbc.control.config import CONTROLLER_DEFAULTS
     from scp_wbc.eval.commands import results_record
@@ -226,7 +235,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     from scp_wbc.methods.primitive import PRIMITIVE_DEFAULTS
 
     setup = load_setup(task, robot, method, checkpoint=checkpoint, demos=demos, ee_frame=ee_frame,
-                       method_options=method_options or ())
+                       method_options=method_options or (), inference_steps=inference_steps)
     out.mkdir(parents=True, exist_ok=True)
     viewer = None
     if viz or replay:
@@ -247,7 +256,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
               "latency": latency, "disturbances": disturbances, "method_options": list(method_options or []),
               "contact_frame": contact_frame, "controller_options": list(controller_options or []),
               "controller_defaults": CONTROLLER_DEFAULTS, "primitive_defaults": PRIMITIVE_DEFAULTS,
-              "runner": "closed_loop", "rtf": res.rtf,
+              "inference_steps": inference_steps, "runner": "closed_loop", "rtf": res.rtf,
               "ended": res.ended, "timing": res.timing, "numerics": numerics.report()}
     rec = results_record(task, robot, method, summary, seed, config)
     rec["version"] = __version__
@@ -288,7 +297,8 @@ def _run(args: argparse.Namespace) -> int:
                             seed=args.seed, time_budget=args.time_budget, latency=args.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=args.ee_frame,
                             disturbances=_disturbances(args), method_options=args.method_option,
-                            contact_frame=args.contact_frame or "tool", controller_options=args.controller_option)
+                            contact_frame=args.contact_frame or "tool", controller_options=args.controller_option,
+                            inference_steps=args.inference_steps)
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
@@ -328,8 +338,10 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     added = list(args.method_option)
     contact_frame = args.contact_frame or spec.contact_frame
     controller_options = spec.effective_controller_options() + list(args.controller_option)
+    steps = spec.inference_steps if args.inference_steps is None else args.inference_steps
     changed = (added + ([f"--contact-frame {contact_frame}"] if contact_frame != spec.contact_frame else [])
-               + [f"--controller-option {o}" for o in args.controller_option])
+               + [f"--controller-option {o}" for o in args.controller_option]
+               + ([f"--inference-steps {steps}"] if steps != spec.inference_steps else []))
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
     print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
           f"episode seed {rp.seed}, latency {spec.latency}"
@@ -340,7 +352,8 @@ def _rerun_trial(args: argparse.Namespace) -> int:
                             viz=args.viz, replay=not args.no_replay, ee_frame=spec.ee_frame,
                             disturbances=dict(spec.disturbances), method_options=spec.effective_method_options() + added,
                             layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)},
-                            contact_frame=contact_frame, controller_options=controller_options)
+                            contact_frame=contact_frame, controller_options=controller_options,
+                            inference_steps=steps)
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
@@ -438,6 +451,7 @@ def _extend_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--closed-loop", action="store_true",
                    help="run the expert under the closed-loop runner too (learned methods always are)")
     _add_method_options(p)
+    _add_policy_options(p)
     _add_world_options(p)
     _add_loop_options(p)
     original = p.get_default("func")
@@ -446,7 +460,7 @@ def _extend_eval(sub: argparse._SubParsersAction) -> None:
 
     def _eval(args: argparse.Namespace) -> int:
         if (args.method in LEARNED or args.closed_loop or _disturbances(args) or args.method_option
-                or args.contact_frame is not None or args.controller_option):
+                or args.contact_frame is not None or args.controller_option or args.inference_steps is not None):
             return _eval_closed_loop(args)
         return original(args)
 
@@ -466,7 +480,7 @@ def _eval_closed_loop(args: argparse.Namespace) -> int:
                     time_budget=args.time_budget, latency=args.latency, workers=args.workers,
                     save_all_logs=bool(args.save_logs), disturbances=_disturbances(args),
                     method_options=list(args.method_option), contact_frame=args.contact_frame or "tool",
-                    controller_options=list(args.controller_option))
+                    controller_options=list(args.controller_option), inference_steps=args.inference_steps)
     from scp_wbc.eval.episode import MissingCheckpointError
 
     try:

@@ -58,6 +58,7 @@ class EvalSpec:
     controller_options: list[str] = field(default_factory=list)  # KEY=VALUE of the controller block
     controller_defaults: int = field(default_factory=_controller_defaults)  # revision it ran under
     primitive_defaults: int = field(default_factory=_primitive_defaults)  # revision of PrimitiveConfig's
+    inference_steps: int | None = None  # DDIM steps per inference; None: the checkpoint's
 
     def effective_method_options(self) -> list[str]:
         """The method options that give today's code this spec's method: those that restore the
@@ -112,7 +113,8 @@ def _setup(spec: EvalSpec) -> Any:
 
     torch.set_num_threads(1)
     return load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
-                      ee_frame=spec.ee_frame, method_options=spec.effective_method_options())
+                      ee_frame=spec.ee_frame, method_options=spec.effective_method_options(),
+                      inference_steps=spec.inference_steps)
 
 
 def _init_worker(spec_dict: dict[str, Any], parent_pid: int | None = None) -> None:
@@ -263,13 +265,15 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.metrics import TrialMetrics, aggregate
 
-    from scp_wbc.eval.episode import resolve_checkpoint
+    from scp_wbc.eval.episode import check_inference_steps, resolve_checkpoint
     from scp_wbc.methods.registry import LEARNED, METHODS
 
     if spec.method not in METHODS:
         raise ValueError(f"unknown method {spec.method!r}; known: {', '.join(METHODS)}")
+    checkpoint = None
     if spec.method in LEARNED:
-        resolve_checkpoint(spec.task, spec.robot, spec.checkpoint)  # fail before creating anything
+        checkpoint = resolve_checkpoint(spec.task, spec.robot, spec.checkpoint)  # fail before creating anything
+    check_inference_steps(spec.method, spec.inference_steps, checkpoint)
     controller = resolved_controller(spec.task, spec.effective_controller_options())  # a bad key fails here
     method_cfg = resolved_method(spec.task, spec.method, spec.effective_method_options())
     out = Path(out)
@@ -281,7 +285,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
         prev = load_spec(out)  # keys written before they existed take the values they ran with
         old = json.loads(json.dumps(asdict(prev), default=float))
         keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "latency", "disturbances",
-                "contact_frame")
+                "contact_frame", "inference_steps")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
         if same:  # the same controller and method, whichever options and defaults revisions spelled them
             same = (resolved_controller(spec.task, prev.effective_controller_options()) == controller
@@ -293,7 +297,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
                              f"method options {old.get('method_options')} on the primitive defaults of "
                              f"revision {old.get('primitive_defaults')}, contact frame "
                              f"{old.get('contact_frame')}, controller options {old.get('controller_options')} on the "
-                             f"controller defaults of revision {old.get('controller_defaults')}); "
+                             f"controller defaults of revision {old.get('controller_defaults')}, inference steps "
+                             f"{old.get('inference_steps') or 'of the checkpoint'}); "
                              "use another --out")
     _check_resolved(out / RESOLVED_FILE, {"controller": controller, "method": method_cfg})
     spec_path.write_text(json.dumps(spec_json, indent=1))
@@ -344,7 +349,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
               "method_options": list(spec.method_options), "contact_frame": spec.contact_frame,
               "controller_options": list(spec.controller_options),
               "controller_defaults": spec.controller_defaults, "primitive_defaults": spec.primitive_defaults,
-              "runner": "closed_loop",
+              "inference_steps": spec.inference_steps, "runner": "closed_loop",
               "rtf_mean": float(np.mean(rtf)) if rtf else None}
     rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))

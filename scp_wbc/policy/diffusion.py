@@ -21,6 +21,7 @@ from torch import nn
 
 from scp_wbc import numerics
 from scp_wbc import quaternion as qt
+from scp_wbc.config import ConfigError, check_range
 from scp_wbc.policy.config import EXTRA_DIMS, PolicyConfig
 from scp_wbc.policy.dataset import ShapeMeta, proprio_vector, resize_images
 from scp_wbc.policy.encoders import ProprioMLP, ResNet18GN, center_crop, random_crop
@@ -87,6 +88,21 @@ class DiffusionPolicy(nn.Module):
         self.train_scheduler = DDPMScheduler(**common)
         self.infer_scheduler = DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0)
         self.infer_scheduler.set_timesteps(s.inference_steps)
+
+    def set_inference_steps(self, steps: int) -> None:
+        """Run DDIM with ``steps`` denoising steps from now on (1 .. ``diffusion.train_steps``).
+
+        More steps cost inference time in proportion and follow the trained DDPM chain more
+        closely; the network is the same. ``cfg.diffusion.inference_steps`` is updated with it.
+
+        Raises:
+            ConfigError: ``steps`` outside that range.
+        """
+        if isinstance(steps, bool) or int(steps) != steps:
+            raise ConfigError(f"inference steps: key 'diffusion.inference_steps': {steps!r} is not a whole number")
+        check_range("inference steps", "diffusion.inference_steps", steps, 1, self.cfg.diffusion.train_steps)
+        self.cfg.diffusion.inference_steps = int(steps)
+        self.infer_scheduler.set_timesteps(int(steps))
 
     # ------------------------------------------------------------------ encoding
     def encode_obs(self, images: dict[str, torch.Tensor], proprio: torch.Tensor,

@@ -9,6 +9,7 @@ finite metrics.
 
 from __future__ import annotations
 
+import json
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -197,3 +198,52 @@ def test_a_policy_refuses_a_task_rendered_from_other_camera_placements(pipeline)
     with pytest.raises(CheckpointError, match=rf"cameras.framing: {framing:g} -> {framing + 0.25:g}"):
         load_setup(moved, robot, "dp", checkpoint=ckpt)
     assert load_setup(task, robot, "dp", checkpoint=ckpt).policy is not None
+
+
+def test_an_evaluation_runs_and_records_its_inference_steps(pipeline, tmp_path):
+    """``--inference-steps``: the learned methods' policy runs that many DDIM steps, the evaluation
+    records them and refuses to resume under others; a method without a policy refuses them."""
+    from scp_wbc.config import ConfigError
+    from scp_wbc.eval.episode import load_setup
+    from scp_wbc.eval.loop_eval import EvalSpec, evaluate, load_spec
+
+    task, robot, ckpt, _ = pipeline
+    setup = load_setup(task, robot, "dp", checkpoint=ckpt, inference_steps=2)
+    assert setup.policy.cfg.diffusion.inference_steps == 2 and len(setup.policy.infer_scheduler.timesteps) == 2
+    assert load_setup(task, robot, "dp", checkpoint=ckpt).policy.cfg.diffusion.inference_steps == 4
+    with pytest.raises(ConfigError, match="runs no policy"):
+        load_setup(task, robot, "expert", inference_steps=2)
+    with pytest.raises(ConfigError, match="inference_steps"):
+        load_setup(task, robot, "dp", checkpoint=ckpt, inference_steps=101)
+    base = dict(task="whiteboard", robot="iiwa14", method="dp", groups=1, trials=1, checkpoint=str(ckpt),
+                time_budget=0.3, latency=0.05, keep_logs_per_group=0)
+    for method, steps, match in (("dp", 0, "inference_steps"), ("expert", 2, "runs no policy")):
+        with pytest.raises(ConfigError, match=match):  # refused before the directory is made
+            evaluate(EvalSpec(**dict(base, method=method), inference_steps=steps), tmp_path / "bad", progress=False)
+        assert not (tmp_path / "bad").exists()
+    rec = evaluate(EvalSpec(**base, inference_steps=2), tmp_path, progress=False)
+    assert rec["config"]["inference_steps"] == 2 and load_spec(tmp_path).inference_steps == 2
+    with pytest.raises(ValueError, match="inference steps 2"):
+        evaluate(EvalSpec(**base), tmp_path, progress=False)
+    lines = (tmp_path / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 1
+    assert evaluate(EvalSpec(**base, inference_steps=2), tmp_path, progress=False)["config"]["inference_steps"] == 2
+    assert (tmp_path / "trials.jsonl").read_text().splitlines() == lines  # resumed: nothing re-run
+
+
+def test_a_trial_replays_with_its_evaluations_inference_steps(pipeline, tmp_path, capsys):
+    from scp_wbc.cli import main
+    from scp_wbc.eval.loop_eval import EvalSpec, evaluate
+
+    _, _, ckpt, _ = pipeline
+    evaluate(EvalSpec(task="whiteboard", robot="iiwa14", method="dp", groups=1, trials=1, checkpoint=str(ckpt),
+                      time_budget=0.3, latency=0.05, keep_logs_per_group=0, inference_steps=2),
+             tmp_path / "ev", progress=False)
+    for extra, steps in (([], 2), (["--inference-steps", "3"], 3)):
+        out = tmp_path / f"run{steps}"
+        assert main(["run", "--from-eval", str(tmp_path / "ev"), "--trial", "0", "0", "--no-replay",
+                     "--out", str(out), *extra]) == 0
+        said = capsys.readouterr().out
+        assert json.loads((out / "results.json").read_text())[0]["config"]["inference_steps"] == steps
+        assert ("with --inference-steps 3" in said) == (steps == 3)
+        assert ("same outcome as the evaluation's record" in said) == (steps == 2)

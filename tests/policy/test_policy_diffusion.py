@@ -76,6 +76,31 @@ def test_non_finite_detection(tiny_data, tiny_config):
         pol.predict(hist, seed=0)
 
 
+def test_inference_steps_set_after_loading_sample_as_if_configured(tiny_data, tiny_config):
+    """``set_inference_steps`` gives the DDIM chain a policy configured with that many steps runs:
+    the same weights and seed predict the same poses, one denoiser call per step."""
+    from scp_wbc.config import ConfigError
+
+    pol, _ = _policy(tiny_data, tiny_config())
+    ref, _ = _policy(tiny_data, tiny_config("diffusion.inference_steps=5"))
+    ref.load_state_dict(pol.state_dict())
+    hist = _history(tiny_data)
+    sixteen = pol.predict(hist, seed=2)
+    calls = []
+    hook = pol.denoiser.register_forward_hook(lambda *_: calls.append(1))
+    pol.set_inference_steps(5)
+    five = pol.predict(hist, seed=2)
+    hook.remove()
+    assert len(calls) == 5 and pol.cfg.diffusion.inference_steps == 5
+    np.testing.assert_array_equal(five.positions, ref.predict(hist, seed=2).positions)
+    assert not np.allclose(five.positions, sixteen.positions)
+    for bad in (0, pol.cfg.diffusion.train_steps + 1, 2.5):
+        with pytest.raises(ConfigError, match="inference_steps"):
+            pol.set_inference_steps(bad)
+    assert pol.cfg.diffusion.inference_steps == 5  # a refused value changes nothing
+    np.testing.assert_array_equal(pol.predict(hist, seed=2).positions, five.positions)
+
+
 def test_proprio_noise_perturbs_training_only(tiny_data, tiny_config):
     from scp_wbc.config import ConfigError
     from scp_wbc.policy.config import apply_overrides
