@@ -1,4 +1,5 @@
-"""Diffusion policy: inference latency (16 DDIM steps), training steps/s and parameter counts."""
+"""Diffusion policy: inference latency (the preset's 16 DDIM steps or ``--inference-steps``), training
+steps/s and parameter counts."""
 
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     parser.add_argument("--repeats", type=int, default=20, help="timed inference calls for the cpu config")
     parser.add_argument("--train-repeats", type=int, default=5, help="timed training steps for the cpu config")
+    parser.add_argument("--inference-steps", type=int, default=None, metavar="N",
+                        help="DDIM steps per timed inference (default: each preset's diffusion.inference_steps)")
     parser.add_argument("--paper-cpu-batch", type=int, default=2,
                         help="training batch for the paper config on CPU (the paper's 64 on CUDA)")
 
@@ -62,6 +65,8 @@ def run(args: argparse.Namespace) -> list[dict]:
         enc = sum(p.numel() for p in pol.image_encoders.parameters())
         out.append(figure(BENCH, "params_image_encoders", enc, "count", config=name))
         pol.eval()
+        if args.inference_steps is not None:
+            pol.set_inference_steps(args.inference_steps)
         obs = _obs(cfg, rng)
         reps = args.repeats if (name == "cpu" or device.type == "cuda") else max(2, args.repeats // 10)
         lat = [pol.predict(obs, seed=i).latency_ms for i in range(2)]  # warm-up

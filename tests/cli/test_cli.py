@@ -26,6 +26,13 @@ def test_bench_json_lines_with_options_passed_through(capsys):
     assert figs["map_segment_median"]["value"] > 0
 
 
+def test_bench_policy_times_the_asked_inference_steps(capsys):
+    assert main(["bench", "policy", "--json", "--configs", "cpu", "--repeats", "2", "--train-repeats", "1",
+                 "--threads", "1", "--inference-steps", "3"]) == 0
+    figs = {f["figure"]: f for f in map(json.loads, capsys.readouterr().out.splitlines()) if f.get("bench") == "policy"}
+    assert figs["infer_median"]["ddim_steps"] == 3 and figs["infer_median"]["value"] > 0
+
+
 def test_bench_table_and_help(capsys):
     assert main(["bench", "dmp", "--help"]) == 0
     assert "--repeats" in capsys.readouterr().out
