@@ -96,7 +96,7 @@ class DiffusionPolicy(nn.Module):
         closely; the network is the same. ``cfg.diffusion.inference_steps`` is updated with it.
 
         Raises:
-            ConfigError: ``steps`` outside that range.
+            ConfigError: ``steps`` not a whole number in that range (nothing is changed).
         """
         if isinstance(steps, bool) or int(steps) != steps:
             raise ConfigError(f"inference steps: key 'diffusion.inference_steps': {steps!r} is not a whole number")
