@@ -68,12 +68,16 @@ class TrialSetup:
 
 def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | None = None,
                demos: str | Path | None = None, ee_frame: str | None = None,
-               method_options: list[str] | tuple[str, ...] = (), inference_steps: int | None = None) -> TrialSetup:
+               method_options: list[str] | tuple[str, ...] = (), inference_steps: int | None = None,
+               action_horizon: int | None = None) -> TrialSetup:
     """Load task, robot, policy (learned methods) and the demonstration prior (SCP).
 
     ``method_options``: ``KEY=VALUE`` overrides of the method's config (see :func:`method_config`),
     checked here before anything heavy is loaded. ``inference_steps``: DDIM steps per inference
     (None: the checkpoint's ``diffusion.inference_steps``; a learned method only).
+    ``action_horizon``: only checked here (a learned method, within the policy's prediction
+    horizon: :func:`check_action_horizon`); the runner's
+    :attr:`~scp_wbc.eval.runner.LoopConfig.action_horizon` applies it.
 
     ``task`` / ``robot``: a name in ``tasks/`` / ``robots/``, a YAML path, or an already loaded
     TaskConfig / RobotModel.
@@ -85,7 +89,7 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
 
     if method not in METHODS:
         raise UnknownMethodError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
-    _policy_method(method, inference_steps)
+    _policy_method(method, inference_steps, action_horizon)
     task_cfg = load_task(task) if isinstance(task, (str, Path)) else task
     config = method_config(method, method_options, task_cfg)
     robot_model = load_robot(robot, ee_frame=ee_frame) if isinstance(robot, (str, Path)) else robot
@@ -110,6 +114,8 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
         setup.policy = ck.deployed().eval()
         if inference_steps is not None:
             setup.policy.set_inference_steps(inference_steps)
+        if action_horizon is not None:
+            check_action_horizon(action_horizon, setup.policy.cfg.pred_horizon)
         if method == "scp":
             from scp_wbc.methods.demo_prior import prior_for_checkpoint
 
@@ -120,20 +126,48 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
     return setup
 
 
-def _policy_method(method: str, inference_steps: int | None) -> None:
-    if inference_steps is not None and method not in LEARNED:
-        raise ConfigError(f"inference steps: method {method!r} runs no policy (only {', '.join(LEARNED)} do)")
+def _policy_method(method: str, inference_steps: int | None, action_horizon: int | None = None) -> None:
+    asked = [name for name, v in (("inference steps", inference_steps), ("action horizon", action_horizon))
+             if v is not None]
+    if asked and method not in LEARNED:
+        raise ConfigError(f"{' and '.join(asked)}: method {method!r} runs no policy (only {', '.join(LEARNED)} do)")
 
 
-def check_inference_steps(method: str, inference_steps: int | None, checkpoint: str | Path | None) -> None:
-    """Raise ConfigError unless ``method`` can run ``inference_steps`` DDIM steps with the policy
-    of ``checkpoint`` (None steps: always); what :func:`load_setup` would refuse, checked before an
-    evaluation writes anything."""
-    _policy_method(method, inference_steps)
-    if inference_steps is not None and checkpoint is not None:
-        from scp_wbc.policy.checkpoint import load_checkpoint
+def check_action_horizon(action_horizon: int, pred_horizon: int) -> None:
+    """Raise ConfigError unless the runner can execute ``action_horizon`` policy steps of each
+    inference (T_a): a whole number above :attr:`~scp_wbc.eval.runner.LoopConfig.lead_steps` (the
+    next inference is requested that many steps before the hand-over) and at most the policy's
+    ``pred_horizon`` (T_p, the intents one inference gives)."""
+    from scp_wbc.eval.runner import LoopConfig
 
-        load_checkpoint(checkpoint).deployed().set_inference_steps(inference_steps)
+    lead = LoopConfig.lead_steps
+    if isinstance(action_horizon, bool) or not isinstance(action_horizon, int) \
+            or not lead < action_horizon <= pred_horizon:
+        raise ConfigError(f"action_horizon: expected a whole number of policy steps from {lead + 1} to the "
+                          f"policy's pred_horizon {pred_horizon}, got {action_horizon!r}")
+
+
+def check_policy_settings(method: str, checkpoint: str | Path | None, inference_steps: int | None = None,
+                          action_horizon: int | None = None) -> tuple[int | None, int | None]:
+    """Check what :func:`load_setup` and the runner would refuse (before an evaluation writes
+    anything) and return ``(inference_steps, action_horizon)`` with a value that equals the default
+    (the checkpoint's ``diffusion.inference_steps``; the runner's action horizon, 8) as None, so an
+    evaluation asked for the default by name is the default's evaluation."""
+    from scp_wbc.eval.runner import LoopConfig
+
+    _policy_method(method, inference_steps, action_horizon)
+    if checkpoint is None or (inference_steps is None and action_horizon is None):
+        return inference_steps, action_horizon
+    from scp_wbc.policy.checkpoint import load_checkpoint
+
+    policy = load_checkpoint(checkpoint).deployed()
+    default_steps = policy.cfg.diffusion.inference_steps
+    if inference_steps is not None:
+        policy.set_inference_steps(inference_steps)
+    if action_horizon is not None:
+        check_action_horizon(action_horizon, policy.cfg.pred_horizon)
+    return (None if inference_steps == default_steps else inference_steps,
+            None if action_horizon == LoopConfig.action_horizon else action_horizon)
 
 
 def method_config(method: str, options: list[str] | tuple[str, ...], task: Any = None) -> Any:

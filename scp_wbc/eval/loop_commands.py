@@ -61,6 +61,10 @@ def _add_policy_options(p: argparse.ArgumentParser) -> None:
                    help="DDIM denoising steps per inference for scp/dp/mdp/acp (default: the checkpoint's "
                         "diffusion.inference_steps, 16 in both presets; at most its train_steps); inference "
                         "time grows in proportion")
+    p.add_argument("--action-horizon", type=int, default=None, metavar="N",
+                   help="policy steps (0.1 s each) executed of every inference before the next takes over, "
+                        "for scp/dp/mdp/acp (T_a; default 8; from 2 to the policy's pred_horizon, 16): fewer "
+                        "replan more often")
 
 
 def _add_loop_options(p: argparse.ArgumentParser) -> None:
@@ -114,8 +118,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--from-eval", default=None, metavar="DIR",
                    help="re-run one trial of the evaluation in DIR (with --trial G K): its task, robot, method, "
                         "checkpoint, seed, latency, budget, disturbances, method and controller options, contact "
-                        "frame and inference steps from DIR/spec.json (--method-option and --controller-option "
-                        "add to them, --contact-frame and --inference-steps replace theirs)")
+                        "frame, inference steps and action horizon from DIR/spec.json (--method-option and "
+                        "--controller-option add to them, --contact-frame, --inference-steps and --action-horizon "
+                        "replace theirs)")
     p.add_argument("--trial", type=int, nargs=2, default=None, metavar=("G", "K"),
                    help="with --from-eval: group G, trial K (the stain layout and episode seed of that trial)")
     _add_method_options(p)
@@ -224,25 +229,28 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
           disturbances: dict[str, Any], method_options: list[str] | None = None, layout: Any = None,
           extra_meta: dict[str, Any] | None = None, contact_frame: str = "tool",
           controller_options: list[str] | None = None,
-          inference_steps: int | None = None) -> tuple[dict[str, Any], Any, Any]:
+          inference_steps: int | None = None, action_horizon: int | None = None) -> tuple[dict[str, Any], Any, Any]:
     from scp_wbc import __version__, numerics
     from scp_wbc.control.config import CONTROLLER_DEFAULTS
     from scp_wbc.eval.commands import results_record
-    from scp_wbc.eval.episode import load_setup, run_trial
+    from scp_wbc.eval.episode import check_policy_settings, load_setup, run_trial
     from scp_wbc.eval.loop_viewer import LoopViewer
     from scp_wbc.eval.metrics import aggregate, trial_metrics
     from scp_wbc.eval.runner import Disturbances, LoopConfig
     from scp_wbc.methods.primitive import PRIMITIVE_DEFAULTS
 
     setup = load_setup(task, robot, method, checkpoint=checkpoint, demos=demos, ee_frame=ee_frame,
-                       method_options=method_options or (), inference_steps=inference_steps)
+                       method_options=method_options or (), inference_steps=inference_steps,
+                       action_horizon=action_horizon)
+    inference_steps, action_horizon = check_policy_settings(method, setup.checkpoint, inference_steps, action_horizon)
     out.mkdir(parents=True, exist_ok=True)
     viewer = None
     if viz or replay:
         viewer = LoopViewer(live=viz, replay=(out / "replay.html") if replay else None,
                             on_url=lambda url: print(f"live view: {url}", flush=True))
     loop = LoopConfig(time_budget=time_budget, latency=latency, contact_frame=contact_frame,
-                      controller_options=list(controller_options or []))
+                      controller_options=list(controller_options or []),
+                      action_horizon=action_horizon or LoopConfig.action_horizon)
     try:
         log, res = run_trial(setup, seed=seed, layout=layout, loop=loop, disturbances=Disturbances(**disturbances),
                              viewer=viewer, extra_meta=extra_meta)
@@ -256,7 +264,8 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
               "latency": latency, "disturbances": disturbances, "method_options": list(method_options or []),
               "contact_frame": contact_frame, "controller_options": list(controller_options or []),
               "controller_defaults": CONTROLLER_DEFAULTS, "primitive_defaults": PRIMITIVE_DEFAULTS,
-              "inference_steps": inference_steps, "runner": "closed_loop", "rtf": res.rtf,
+              "inference_steps": inference_steps, "action_horizon": action_horizon, "runner": "closed_loop",
+              "rtf": res.rtf,
               "ended": res.ended, "timing": res.timing, "numerics": numerics.report()}
     rec = results_record(task, robot, method, summary, seed, config)
     rec["version"] = __version__
@@ -298,7 +307,7 @@ def _run(args: argparse.Namespace) -> int:
                             viz=args.viz, replay=not args.no_replay, ee_frame=args.ee_frame,
                             disturbances=_disturbances(args), method_options=args.method_option,
                             contact_frame=args.contact_frame or "tool", controller_options=args.controller_option,
-                            inference_steps=args.inference_steps)
+                            inference_steps=args.inference_steps, action_horizon=args.action_horizon)
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
@@ -339,9 +348,11 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     contact_frame = args.contact_frame or spec.contact_frame
     controller_options = spec.effective_controller_options() + list(args.controller_option)
     steps = spec.inference_steps if args.inference_steps is None else args.inference_steps
+    horizon = spec.action_horizon if args.action_horizon is None else args.action_horizon
     changed = (added + ([f"--contact-frame {contact_frame}"] if contact_frame != spec.contact_frame else [])
                + [f"--controller-option {o}" for o in args.controller_option]
-               + ([f"--inference-steps {steps}"] if steps != spec.inference_steps else []))
+               + ([f"--inference-steps {steps}"] if steps != spec.inference_steps else [])
+               + ([f"--action-horizon {horizon}"] if horizon != spec.action_horizon else []))
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
     print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
           f"episode seed {rp.seed}, latency {spec.latency}"
@@ -353,7 +364,7 @@ def _rerun_trial(args: argparse.Namespace) -> int:
                             disturbances=dict(spec.disturbances), method_options=spec.effective_method_options() + added,
                             layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)},
                             contact_frame=contact_frame, controller_options=controller_options,
-                            inference_steps=steps)
+                            inference_steps=steps, action_horizon=horizon)
     except MissingCheckpointError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
@@ -460,7 +471,8 @@ def _extend_eval(sub: argparse._SubParsersAction) -> None:
 
     def _eval(args: argparse.Namespace) -> int:
         if (args.method in LEARNED or args.closed_loop or _disturbances(args) or args.method_option
-                or args.contact_frame is not None or args.controller_option or args.inference_steps is not None):
+                or args.contact_frame is not None or args.controller_option or args.inference_steps is not None
+                or args.action_horizon is not None):
             return _eval_closed_loop(args)
         return original(args)
 
@@ -480,7 +492,8 @@ def _eval_closed_loop(args: argparse.Namespace) -> int:
                     time_budget=args.time_budget, latency=args.latency, workers=args.workers,
                     save_all_logs=bool(args.save_logs), disturbances=_disturbances(args),
                     method_options=list(args.method_option), contact_frame=args.contact_frame or "tool",
-                    controller_options=list(args.controller_option), inference_steps=args.inference_steps)
+                    controller_options=list(args.controller_option), inference_steps=args.inference_steps,
+                    action_horizon=args.action_horizon)
     from scp_wbc.eval.episode import MissingCheckpointError
 
     try:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -59,6 +59,7 @@ class EvalSpec:
     controller_defaults: int = field(default_factory=_controller_defaults)  # revision it ran under
     primitive_defaults: int = field(default_factory=_primitive_defaults)  # revision of PrimitiveConfig's
     inference_steps: int | None = None  # DDIM steps per inference; None: the checkpoint's
+    action_horizon: int | None = None  # policy steps executed per inference (T_a); None: the runner's 8
 
     def effective_method_options(self) -> list[str]:
         """The method options that give today's code this spec's method: those that restore the
@@ -114,7 +115,7 @@ def _setup(spec: EvalSpec) -> Any:
     torch.set_num_threads(1)
     return load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
                       ee_frame=spec.ee_frame, method_options=spec.effective_method_options(),
-                      inference_steps=spec.inference_steps)
+                      inference_steps=spec.inference_steps, action_horizon=spec.action_horizon)
 
 
 def _init_worker(spec_dict: dict[str, Any], parent_pid: int | None = None) -> None:
@@ -203,7 +204,8 @@ def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
         _WORKER["layouts"] = [group_layout(setup.task, spec.seed, i) for i in range(spec.groups)]
     layout = _WORKER["layouts"][g]
     loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency, contact_frame=spec.contact_frame,
-                      controller_options=spec.effective_controller_options())
+                      controller_options=spec.effective_controller_options(),
+                      action_horizon=spec.action_horizon or LoopConfig.action_horizon)
     dist = Disturbances(**spec.disturbances)
     log, res = run_trial(setup, seed=trial_seed(spec.seed, g, k), layout=layout, loop=loop, disturbances=dist,
                          extra_meta={"group": g, "trial": k})
@@ -261,11 +263,13 @@ def _done_trials(path: Path, spec: EvalSpec) -> dict[tuple[int, int], dict[str, 
 
 def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
              on_trial: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """Run (or resume) the evaluation; writes ``out/results.json`` and returns its record."""
+    """Run (or resume) the evaluation; writes ``out/results.json`` and returns its record.
+
+    DDIM steps or an action horizon equal to the default are recorded as the default (None)."""
     from scp_wbc.eval.commands import results_record
     from scp_wbc.eval.metrics import TrialMetrics, aggregate
 
-    from scp_wbc.eval.episode import check_inference_steps, resolve_checkpoint
+    from scp_wbc.eval.episode import check_policy_settings, resolve_checkpoint
     from scp_wbc.methods.registry import LEARNED, METHODS
 
     if spec.method not in METHODS:
@@ -273,7 +277,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     checkpoint = None
     if spec.method in LEARNED:
         checkpoint = resolve_checkpoint(spec.task, spec.robot, spec.checkpoint)  # fail before creating anything
-    check_inference_steps(spec.method, spec.inference_steps, checkpoint)
+    steps, horizon = check_policy_settings(spec.method, checkpoint, spec.inference_steps, spec.action_horizon)
+    spec = replace(spec, inference_steps=steps, action_horizon=horizon)  # the defaults by name are the defaults
     controller = resolved_controller(spec.task, spec.effective_controller_options())  # a bad key fails here
     method_cfg = resolved_method(spec.task, spec.method, spec.effective_method_options())
     out = Path(out)
@@ -283,9 +288,13 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
     spec_json = json.loads(json.dumps(asdict(spec), default=float))  # as it reads back from disk
     if spec_path.is_file():
         prev = load_spec(out)  # keys written before they existed take the values they ran with
+        if prev.checkpoint == spec.checkpoint:  # a default asked by name in a spec written before it read as one
+            old_steps, old_horizon = check_policy_settings(prev.method, checkpoint, prev.inference_steps,
+                                                           prev.action_horizon)
+            prev = replace(prev, inference_steps=old_steps, action_horizon=old_horizon)
         old = json.loads(json.dumps(asdict(prev), default=float))
         keys = ("task", "robot", "method", "seed", "checkpoint", "time_budget", "latency", "disturbances",
-                "contact_frame", "inference_steps")
+                "contact_frame", "inference_steps", "action_horizon")
         same = {k: old.get(k) for k in keys} == {k: spec_json.get(k) for k in keys}
         if same:  # the same controller and method, whichever options and defaults revisions spelled them
             same = (resolved_controller(spec.task, prev.effective_controller_options()) == controller
@@ -298,7 +307,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
                              f"revision {old.get('primitive_defaults')}, contact frame "
                              f"{old.get('contact_frame')}, controller options {old.get('controller_options')} on the "
                              f"controller defaults of revision {old.get('controller_defaults')}, inference steps "
-                             f"{old.get('inference_steps') or 'of the checkpoint'}); "
+                             f"{old.get('inference_steps') or 'of the checkpoint'}, action horizon "
+                             f"{old.get('action_horizon') or 'of the runner'}); "
                              "use another --out")
     _check_resolved(out / RESOLVED_FILE, {"controller": controller, "method": method_cfg})
     spec_path.write_text(json.dumps(spec_json, indent=1))
@@ -349,7 +359,8 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
               "method_options": list(spec.method_options), "contact_frame": spec.contact_frame,
               "controller_options": list(spec.controller_options),
               "controller_defaults": spec.controller_defaults, "primitive_defaults": spec.primitive_defaults,
-              "inference_steps": spec.inference_steps, "runner": "closed_loop",
+              "inference_steps": spec.inference_steps, "action_horizon": spec.action_horizon,
+              "runner": "closed_loop",
               "rtf_mean": float(np.mean(rtf)) if rtf else None}
     rec = results_record(spec.task, spec.robot, spec.method, summary, spec.seed, config)
     (out / "results.json").write_text(json.dumps([rec], indent=2, default=float))

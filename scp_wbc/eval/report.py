@@ -250,12 +250,15 @@ def checkpoint_option(checkpoint: str | None, task: str, robot: str) -> str | No
 
 def method_key(r: dict[str, Any], with_checkpoint: bool = False) -> str:
     """A record's column: its method, followed by the method and controller options it ran with, the
-    DDIM steps when not the checkpoint's (``inference_steps=N``) and, with ``with_checkpoint``, a
+    DDIM steps when not the checkpoint's (``inference_steps=N``), the action horizon when not the
+    runner's (``action_horizon=N``) and, with ``with_checkpoint``, a
     checkpoint other than the task's default (:func:`checkpoint_option`)."""
     cfg = r.get("config") or {}
     opts = list(cfg.get("method_options") or []) + list(cfg.get("controller_options") or [])
     if cfg.get("inference_steps") is not None:
         opts.append(f"inference_steps={cfg['inference_steps']}")
+    if cfg.get("action_horizon") is not None:
+        opts.append(f"action_horizon={cfg['action_horizon']}")
     if with_checkpoint:
         ckpt = checkpoint_option(cfg.get("checkpoint"), str(r.get("task", "?")), str(r.get("robot", "iiwa14")))
         opts += [ckpt] if ckpt else []

@@ -52,7 +52,7 @@ def world_label(disturbances: dict[str, Any]) -> str:
 def variant_label(spec: dict[str, Any]) -> str:
     """The method of a spec with what else changes how it runs, e.g. ``SCP reregister=false``
     (method and controller options, a contact frame other than the tool's, DDIM steps other than
-    the checkpoint's, a checkpoint other than the task's default:
+    the checkpoint's, an action horizon other than the runner's, a checkpoint other than the task's default:
     :func:`~scp_wbc.eval.report.checkpoint_option`)."""
     method = str(spec.get("method", "?"))
     extra = list(spec.get("method_options") or []) + list(spec.get("controller_options") or [])
@@ -60,6 +60,8 @@ def variant_label(spec: dict[str, Any]) -> str:
         extra.append(f"contact_frame={spec['contact_frame']}")
     if spec.get("inference_steps") is not None:
         extra.append(f"inference_steps={spec['inference_steps']}")
+    if spec.get("action_horizon") is not None:
+        extra.append(f"action_horizon={spec['action_horizon']}")
     ckpt = checkpoint_option(spec.get("checkpoint"), str(spec.get("task")), str(spec.get("robot")))
     if ckpt:
         extra.append(ckpt)

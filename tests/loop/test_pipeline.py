@@ -231,6 +231,44 @@ def test_an_evaluation_runs_and_records_its_inference_steps(pipeline, tmp_path):
     assert (tmp_path / "trials.jsonl").read_text().splitlines() == lines  # resumed: nothing re-run
 
 
+def test_an_evaluation_runs_and_records_its_action_horizon(pipeline, tmp_path):
+    """``--action-horizon``: the runner requests an inference every N policy steps, the evaluation
+    records N and refuses to resume under another; N out of range or for a method without a policy
+    is refused before anything is written, and the defaults asked by name record as the defaults."""
+    from scp_wbc.config import ConfigError
+    from scp_wbc.eval.episode import check_policy_settings, load_setup
+    from scp_wbc.eval.log import RunLog
+    from scp_wbc.eval.loop_eval import EvalSpec, evaluate, load_spec
+
+    task, robot, ckpt, _ = pipeline
+    assert check_policy_settings("dp", ckpt, 4, 8) == (None, None)  # the checkpoint's steps, the runner's T_a
+    assert check_policy_settings("dp", ckpt, 3, 16) == (3, 16)
+    for bad in (1, 17, 2.5):
+        with pytest.raises(ConfigError, match="action_horizon"):
+            load_setup(task, robot, "dp", checkpoint=ckpt, action_horizon=bad)
+    with pytest.raises(ConfigError, match="action horizon: method 'expert' runs no policy"):
+        load_setup(task, robot, "expert", action_horizon=4)
+    base = dict(task="whiteboard", robot="iiwa14", method="dp", groups=1, trials=1, checkpoint=str(ckpt),
+                time_budget=1.5, latency=0.05, keep_logs_per_group=1)
+    with pytest.raises(ConfigError, match="action_horizon"):
+        evaluate(EvalSpec(**base, action_horizon=17), tmp_path / "bad", progress=False)
+    assert not (tmp_path / "bad").exists()
+    requests = {}
+    for horizon in (2, 8):
+        out = tmp_path / f"ta{horizon}"
+        rec = evaluate(EvalSpec(**base, action_horizon=horizon), out, progress=False)
+        recorded = None if horizon == 8 else horizon
+        assert rec["config"]["action_horizon"] == recorded and load_spec(out).action_horizon == recorded
+        segs = RunLog.load(out / "logs" / "g0_t0.npz").meta["segments"]
+        requests[horizon] = [round(s["t_request"], 3) for s in segs]
+    # after the 0.3 s settle: one request every N * 0.1 s while the 1.5 s budget lasts
+    assert requests[2] == pytest.approx([0.3, 0.5, 0.7, 0.9, 1.1, 1.3])
+    assert requests[8] == pytest.approx([0.3, 1.1])
+    with pytest.raises(ValueError, match="action horizon 2"):
+        evaluate(EvalSpec(**base), tmp_path / "ta2", progress=False)
+    assert evaluate(EvalSpec(**base), tmp_path / "ta8", progress=False)["config"]["action_horizon"] is None
+
+
 def test_a_trial_replays_with_its_evaluations_inference_steps(pipeline, tmp_path, capsys):
     from scp_wbc.cli import main
     from scp_wbc.eval.loop_eval import EvalSpec, evaluate
@@ -239,11 +277,14 @@ def test_a_trial_replays_with_its_evaluations_inference_steps(pipeline, tmp_path
     evaluate(EvalSpec(task="whiteboard", robot="iiwa14", method="dp", groups=1, trials=1, checkpoint=str(ckpt),
                       time_budget=0.3, latency=0.05, keep_logs_per_group=0, inference_steps=2),
              tmp_path / "ev", progress=False)
-    for extra, steps in (([], 2), (["--inference-steps", "3"], 3)):
-        out = tmp_path / f"run{steps}"
+    for extra, steps, horizon in (([], 2, None), (["--inference-steps", "3"], 3, None),
+                                  (["--action-horizon", "4"], 2, 4)):
+        out = tmp_path / f"run{steps}-{horizon}"
         assert main(["run", "--from-eval", str(tmp_path / "ev"), "--trial", "0", "0", "--no-replay",
                      "--out", str(out), *extra]) == 0
         said = capsys.readouterr().out
-        assert json.loads((out / "results.json").read_text())[0]["config"]["inference_steps"] == steps
+        config = json.loads((out / "results.json").read_text())[0]["config"]
+        assert config["inference_steps"] == steps and config["action_horizon"] == horizon
         assert ("with --inference-steps 3" in said) == (steps == 3)
-        assert ("same outcome as the evaluation's record" in said) == (steps == 2)
+        assert ("with --action-horizon 4" in said) == (horizon == 4)
+        assert ("same outcome as the evaluation's record" in said) == (extra == [])

@@ -47,6 +47,7 @@ def test_world_and_variant_labels():
         == "ACP contact_frame=reference checkpoint=other/ws.pt"
     assert variant_label(dict(SPEC, inference_steps=50)) == "SCP inference_steps=50"
     assert variant_label(dict(SPEC, inference_steps=None)) == "SCP"
+    assert variant_label(dict(SPEC, inference_steps=50, action_horizon=4)) == "SCP inference_steps=50 action_horizon=4"
     # two policies of one file name stay apart; the task's default, given absolute, is no option
     a = variant_label(dict(SPEC, checkpoint=str(Path.cwd() / "runs" / "a" / "whiteboard-iiwa14.pt")))
     b = variant_label(dict(SPEC, checkpoint="runs/b/whiteboard-iiwa14.pt"))
@@ -140,22 +141,23 @@ def test_cli_writes_markdown_and_json(tmp_path, capsys):
 
 
 def test_report_gives_a_method_run_with_options_its_own_column(tmp_path, capsys):
-    def rec(options, success, checkpoint="checkpoints/windscreen-iiwa14.pt", steps=None):
+    def rec(options, success, checkpoint="checkpoints/windscreen-iiwa14.pt", steps=None, horizon=None):
         return {"task": "windscreen", "robot": "iiwa14", "method": "scp", "success_mean": success,
                 "success_std": 0.0, "trials": 2,
                 "config": {"method_options": options, "disturbances": {}, "checkpoint": checkpoint,
-                           "inference_steps": steps}}
+                           "inference_steps": steps, "action_horizon": horizon}}
 
     for name, r in (("scp", rec([], 0.5)), ("noreg", rec(["reregister=false"], 1.0)),
-                    ("other", rec([], 0.25, "runs/t/windscreen-iiwa14.pt")), ("ddim", rec([], 0.75, steps=50))):
+                    ("other", rec([], 0.25, "runs/t/windscreen-iiwa14.pt")), ("ddim", rec([], 0.75, steps=50)),
+                    ("ta4", rec([], 0.0, horizon=4))):
         (tmp_path / "e" / name).mkdir(parents=True)
         (tmp_path / "e" / name / "results.json").write_text(json.dumps([r]))
     assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r")]) == 0
     table = (tmp_path / "r" / "table_windscreen.md").read_text().splitlines()
-    assert table[2] == ("| | **SCP** | SCP checkpoint=runs/t/windscreen-iiwa14.pt | SCP inference_steps=50 "
-                        "| SCP reregister=false |")
-    assert table[4] == ("| Succ $\\uparrow$ | 0.50 $\\pm$ 0.00 | 0.25 $\\pm$ 0.00 | 0.75 $\\pm$ 0.00 "
-                        "| 1.00 $\\pm$ 0.00 |")
+    assert table[2] == ("| | **SCP** | SCP action_horizon=4 | SCP checkpoint=runs/t/windscreen-iiwa14.pt "
+                        "| SCP inference_steps=50 | SCP reregister=false |")
+    assert table[4] == ("| Succ $\\uparrow$ | 0.50 $\\pm$ 0.00 | 0.00 $\\pm$ 0.00 | 0.25 $\\pm$ 0.00 "
+                        "| 0.75 $\\pm$ 0.00 | 1.00 $\\pm$ 0.00 |")
     # one checkpoint for all (another than the task's): no column names it
     (tmp_path / "o" / "scp").mkdir(parents=True)
     (tmp_path / "o" / "scp" / "results.json").write_text(json.dumps([rec([], 0.25, "runs/t/windscreen-iiwa14.pt")]))
