@@ -9,7 +9,10 @@ trials it changed from those it left alone, and counts the successes it gained a
 exact two-sided sign test (McNemar's) on those says whether the difference could be chance.
 Given more than two directories, :func:`success_overlap` tells how the successes of all of them
 fall on the trials they share: how many trials none, one, ... all of them cleaned, and which
-trials each one alone cleaned.
+trials each one alone cleaned. Evaluations run with other time budgets are compared at a budget
+``S`` no longer than either (``budget``; ``--budget S``): every trial as it stood at ``S`` s
+(:func:`outcome_at`), which is what a run with budget ``S`` gives when the first ``S`` s of a
+trial repeat (a fixed latency).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 #: Record fields that measure the machine, not the trial: ignored when testing "identical".
 TIMING_FIELDS = ("rtf", "policy_ms", "wall_time")
@@ -40,6 +45,9 @@ class Comparison:
     ``p_value``: exact two-sided sign test of gained against lost (1.0 when both are 0);
     ``differences``: spec.json keys other than the trial-defining ones whose values differ, and
     ``numerics`` when the trials ran on other CPU code paths (:mod:`scp_wbc.numerics`).
+    ``budget``: the time budget (s) both were taken at, None for their own (the same);
+    ``cells_left_a`` / ``_b`` are None when some trial's cells left at ``budget`` are not known
+    (it ran on past it and has no saved run log).
     """
 
     common: int
@@ -52,9 +60,10 @@ class Comparison:
     lost: list[tuple[int, int]] = field(default_factory=list)
     unsafe_a: int = 0
     unsafe_b: int = 0
-    cells_left_a: int = 0
-    cells_left_b: int = 0
+    cells_left_a: int | None = 0
+    cells_left_b: int | None = 0
     differences: dict[str, tuple[Any, Any]] = field(default_factory=dict)
+    budget: float | None = None
 
     @property
     def changed(self) -> int:
@@ -70,7 +79,7 @@ class Comparison:
                 "success_b": self.success_b, "gained": [list(t) for t in self.gained],
                 "lost": [list(t) for t in self.lost], "p_value": self.p_value, "unsafe_a": self.unsafe_a,
                 "unsafe_b": self.unsafe_b, "cells_left_a": self.cells_left_a, "cells_left_b": self.cells_left_b,
-                "differences": {k: list(v) for k, v in self.differences.items()}}
+                "differences": {k: list(v) for k, v in self.differences.items()}, "budget": self.budget}
 
 
 def sign_test(gained: int, lost: int) -> float:
@@ -141,14 +150,35 @@ def _numerics_label(rec: dict[str, Any]) -> str:
             f"numpy AVX-512 {'on' if n.get('numpy_avx512f') else 'off'}")
 
 
-def _same_trials_specs(a: str | Path, b: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The two directories' ``spec.json``; :class:`CompareError` unless they hold the same trials."""
+def time_budget(spec: dict[str, Any]) -> float:
+    """The time budget (s) an evaluation's trials ran under: its spec's, else its task's."""
+    if spec.get("time_budget") is not None:
+        return float(spec["time_budget"])
+    from scp_wbc.sim.task import load_task
+
+    return float(load_task(spec["task"]).episode.time_budget)
+
+
+def _same_trials_specs(a: str | Path, b: str | Path,
+                       budget: float | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The two directories' ``spec.json``; :class:`CompareError` unless they hold the same trials
+    (with ``budget``: whatever their time budgets, if it is no longer than either)."""
     spec_a, spec_b = _spec(a), _spec(b)
-    other = [k for k in SAME_TRIALS_KEYS if spec_a.get(k) != spec_b.get(k)
-             and not (k == "task" and same_trials_task(spec_a["task"], spec_b["task"]))]
+    keys = SAME_TRIALS_KEYS if budget is None else tuple(k for k in SAME_TRIALS_KEYS if k != "time_budget")
+    other = [k for k in keys if spec_a.get(k) != spec_b.get(k)
+             and not (k == "task" and same_trials_task(spec_a["task"], spec_b["task"]))
+             and not (k == "time_budget" and time_budget(spec_a) == time_budget(spec_b))]
     if other:
+        hint = (" (compare them at a budget both ran, --budget S)"
+                if other == ["time_budget"] else "")
         raise CompareError(f"{a} and {b} do not hold the same trials: they differ in "
-                           + ", ".join(f"{k} ({spec_a.get(k)!r} vs {spec_b.get(k)!r})" for k in other))
+                           + ", ".join(f"{k} ({spec_a.get(k)!r} vs {spec_b.get(k)!r})" for k in other) + hint)
+    if budget is not None:
+        if not (isinstance(budget, (int, float)) and budget > 0):
+            raise CompareError(f"budget: expected seconds > 0, got {budget!r}")
+        short = [f"{d} ran {time_budget(sp):g} s" for d, sp in ((a, spec_a), (b, spec_b)) if time_budget(sp) < budget]
+        if short:
+            raise CompareError(f"budget {budget:g} s is longer than a run: {', '.join(short)}")
     return spec_a, spec_b
 
 
@@ -158,17 +188,63 @@ def check_same_trials(a: str | Path, b: str | Path) -> None:
     _same_trials_specs(a, b)
 
 
-def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
+@dataclass(frozen=True)
+class Outcome:
+    """A trial as it stood at a time budget: cleaned, when it ended (s), its unsafe events and the
+    cells left (None: not known)."""
+
+    success: bool
+    end: float
+    unsafe: int
+    cells_left: int | None
+
+
+def outcome_at(record: dict[str, Any], budget: float | None, log: str | Path | None = None) -> Outcome:
+    """Trial ``record`` (a ``trials.jsonl`` line) as it stood ``budget`` s into it (None: at its end).
+
+    A trial that ended by then (clean, or stopped by an unsafe event) is its record; one that ran on
+    past it is not clean there and had no unsafe event (the first one ends a trial), and its cells
+    left are read from its run log ``log`` (``stains_remaining`` at the last sample up to
+    ``budget``), None without one."""
+    end = float(record.get("sim_time") or 0.0)
+    cells = record.get("cells_left")
+    full = Outcome(bool(record.get("success")), end, int(record.get("unsafe_events") or 0),
+                   None if cells is None else int(cells))
+    if budget is None or end <= budget + 1e-9:
+        return full
+    left = None
+    if log is not None and Path(log).is_file():
+        from scp_wbc.eval.log import RunLog, RunLogError
+
+        try:
+            run = RunLog.load(log)
+        except RunLogError:
+            run = None
+        if run is not None and len(run.time):
+            i = int(np.searchsorted(run.time, budget + 1e-9, side="right")) - 1
+            left = int(run.stains_remaining[max(i, 0)])
+    return Outcome(False, float(budget), 0, left)
+
+
+def _log_path(directory: str | Path, key: tuple[int, int]) -> Path:
+    return Path(directory) / "logs" / f"g{key[0]}_t{key[1]}.npz"
+
+
+def compare_evaluations(a: str | Path, b: str | Path, budget: float | None = None) -> Comparison:
     """Compare evaluation directory ``b`` against ``a`` on the trials both hold.
 
     Raises FileNotFoundError when either has no ``spec.json``, :class:`CompareError` when either
     has no ``trials.jsonl`` or they were made with another task, robot, seed or time budget (then
     trial K of group G is not the same trial). Two task files that differ only in how the task is
     executed (:func:`same_trials_task`) hold the same trials; ``differences`` then lists ``task``.
+    With ``budget`` (s, no longer than either run's) the time budgets may differ and every trial
+    is taken as it stood at ``budget`` (:func:`outcome_at`); "identical" then means the same
+    outcome there.
     """
-    spec_a, spec_b = _same_trials_specs(a, b)
+    spec_a, spec_b = _same_trials_specs(a, b, budget)
+    trial_keys = SAME_TRIALS_KEYS if budget is None else tuple(k for k in SAME_TRIALS_KEYS if k != "time_budget")
     differences = {k: (spec_a.get(k), spec_b.get(k)) for k in sorted(set(spec_a) | set(spec_b))
-                   if (k not in SAME_TRIALS_KEYS + ("groups", "trials", "workers") or k == "task")
+                   if (k not in trial_keys + ("groups", "trials", "workers") or k == "task")
                    and spec_a.get(k) != spec_b.get(k)}
     ta, tb = load_trials(a), load_trials(b)
     keys = sorted(set(ta) & set(tb))
@@ -176,21 +252,27 @@ def compare_evaluations(a: str | Path, b: str | Path) -> Comparison:
     if modes_a != modes_b:  # trials run on other CPU code paths need not repeat bit for bit
         differences["numerics"] = (modes_a, modes_b)
     c = Comparison(common=len(keys), only_a=len(set(ta) - set(tb)), only_b=len(set(tb) - set(ta)),
-                   identical=0, success_a=0, success_b=0, differences=differences)
+                   identical=0, success_a=0, success_b=0, differences=differences,
+                   budget=None if budget is None else float(budget))
     for key in keys:
         ra, rb = ta[key], tb[key]
-        c.identical += _identical(ra, rb)
-        sa, sb = bool(ra.get("success")), bool(rb.get("success"))
-        c.success_a += sa
-        c.success_b += sb
-        if sb and not sa:
+        if budget is None:
+            c.identical += _identical(ra, rb)
+            oa, ob = outcome_at(ra, None), outcome_at(rb, None)
+        else:
+            oa, ob = outcome_at(ra, budget, _log_path(a, key)), outcome_at(rb, budget, _log_path(b, key))
+            c.identical += (oa.success, round(oa.end, 6), oa.cells_left) == (ob.success, round(ob.end, 6),
+                                                                               ob.cells_left)
+        c.success_a += oa.success
+        c.success_b += ob.success
+        if ob.success and not oa.success:
             c.gained.append(key)
-        elif sa and not sb:
+        elif oa.success and not ob.success:
             c.lost.append(key)
-        c.unsafe_a += int(ra.get("unsafe_events") or 0)
-        c.unsafe_b += int(rb.get("unsafe_events") or 0)
-        c.cells_left_a += int(ra.get("cells_left") or 0)
-        c.cells_left_b += int(rb.get("cells_left") or 0)
+        c.unsafe_a += oa.unsafe
+        c.unsafe_b += ob.unsafe
+        c.cells_left_a = None if c.cells_left_a is None or oa.cells_left is None else c.cells_left_a + oa.cells_left
+        c.cells_left_b = None if c.cells_left_b is None or ob.cells_left is None else c.cells_left_b + ob.cells_left
     return c
 
 
@@ -199,6 +281,8 @@ def format_comparison(c: Comparison, a: str, b: str) -> str:
     lines = [f"A = {a}", f"B = {b}"]
     for k, (va, vb) in c.differences.items():
         lines.append(f"  {k}: {va!r} -> {vb!r}")
+    if c.budget is not None:
+        lines.append(f"every trial as it stood {c.budget:g} s into it")
     if c.common == 0:
         lines.append("no trial in common")
         return "\n".join(lines)
@@ -211,7 +295,12 @@ def format_comparison(c: Comparison, a: str, b: str) -> str:
         lines.append("  gained: " + " ".join(f"{g}/{k}" for g, k in c.gained))
     if c.lost:
         lines.append("  lost:   " + " ".join(f"{g}/{k}" for g, k in c.lost))
-    lines.append(f"cells left in all: A {c.cells_left_a}, B {c.cells_left_b}; "
+    def cells(n: int | None) -> str:
+        return "n/a" if n is None else str(n)
+
+    unknown = (" (n/a: a trial ran past the budget and has no saved run log)"
+               if c.cells_left_a is None or c.cells_left_b is None else "")
+    lines.append(f"cells left in all: A {cells(c.cells_left_a)}, B {cells(c.cells_left_b)}{unknown}; "
                  f"unsafe events: A {c.unsafe_a}, B {c.unsafe_b}")
     return "\n".join(lines)
 
@@ -238,19 +327,20 @@ class Overlap:
                 "per_group": self.per_group}
 
 
-def success_overlap(dirs: list[str | Path]) -> Overlap:
+def success_overlap(dirs: list[str | Path], budget: float | None = None) -> Overlap:
     """How the successes of the evaluations ``dirs`` (at least two) fall on their common trials.
 
     Every directory must hold the same trials as the first one (as in
-    :func:`compare_evaluations`; raises :class:`CompareError` otherwise).
+    :func:`compare_evaluations`; raises :class:`CompareError` otherwise); with ``budget`` a trial
+    counts as cleaned when it was clean by then (:func:`outcome_at`).
     """
     if len(dirs) < 2:
         raise CompareError("an overlap needs at least two evaluation directories")
     for d in dirs[1:]:
-        _same_trials_specs(dirs[0], d)
+        _same_trials_specs(dirs[0], d, budget)
     trials = [load_trials(d) for d in dirs]
     keys = sorted(set.intersection(*(set(t) for t in trials)))
-    ok = [[bool(t[k].get("success")) for k in keys] for t in trials]
+    ok = [[outcome_at(t[k], budget).success for k in keys] for t in trials]
     n = len(dirs)
     count = [sum(col) for col in zip(*ok)] if keys else []
     groups = sorted({g for g, _ in keys})

@@ -160,13 +160,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "K of group G is the same trial in both): how many trials are identical and how many "
                     "changed, the successes B gained and lost (with an exact sign test), cells left and unsafe "
                     "events, and which spec.json settings differ. Two task files that differ only in their "
-                    "controller: and scp: sections (read from the current directory) count as the same task.")
+                    "controller: and scp: sections (read from the current directory) count as the same task. "
+                    "Runs with other time budgets are compared at a budget both ran (--budget S).")
     c.add_argument("a", help="evaluation directory A (the reference)")
     c.add_argument("b", help="evaluation directory B")
     c.add_argument("more", nargs="*", metavar="C",
                    help="more evaluation directories of the same trials: each is compared against A, and "
                         "the successes of all are laid over each other (trials cleaned by none, one, ... all "
                         "of them; the trials each one alone cleaned)")
+    c.add_argument("--budget", type=_float, default=None, metavar="S",
+                   help="take every trial as it stood S s into it (at most each run's time budget; the budgets "
+                        "may then differ): what a run with budget S gives at a fixed latency; the cells left of "
+                        "a trial that ran on past S come from its saved run log")
     c.add_argument("--json", action="store_true", help="print one JSON object instead")
     c.set_defaults(func=_compare)
 
@@ -411,12 +416,12 @@ def _compare(args: argparse.Namespace) -> int:
     from scp_wbc.eval.compare import compare_evaluations, format_comparison, format_overlap, success_overlap
 
     others = [args.b, *args.more]
-    cs = [compare_evaluations(args.a, b) for b in others]
+    cs = [compare_evaluations(args.a, b, args.budget) for b in others]
     if not args.more:
         print(json.dumps(cs[0].to_dict()) if args.json else format_comparison(cs[0], args.a, args.b))
         return 0
     dirs = [args.a, *others]
-    o = success_overlap(dirs)
+    o = success_overlap(dirs, args.budget)
     if args.json:
         print(json.dumps({"comparisons": [c.to_dict() for c in cs], "overlap": o.to_dict()}))
         return 0

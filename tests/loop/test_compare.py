@@ -124,3 +124,57 @@ def test_overlap_of_three_evaluations(tmp_path, capsys):
         success_overlap([*dirs, str(tmp_path / "d")])
     with pytest.raises(CompareError, match="at least two"):
         success_overlap(dirs[:1])
+
+
+def _log(times, remaining):
+    import numpy as np
+
+    from scp_wbc.eval.log import RunLog
+
+    T = len(times)
+    return RunLog(time=np.asarray(times, float), q=np.zeros((T, 2)), dq=np.zeros((T, 2)), tau=np.zeros((T, 2)),
+                  tool_pos=np.zeros((T, 3)), tool_quat=np.tile([1.0, 0, 0, 0], (T, 1)), force_est=np.zeros(T),
+                  force_gt=np.zeros(T), in_contact=np.zeros(T, bool), contact_cmd=np.zeros(T, bool),
+                  stroke_id=-np.ones(T, np.int32), stains_remaining=np.asarray(remaining, np.int32),
+                  surface_distance=np.zeros(T), ori_error=np.zeros(T), cell_wipes=np.array([1]), events=[],
+                  meta={"time_budget": 60.0})
+
+
+def test_runs_of_other_budgets_compare_at_a_budget_both_ran(tmp_path, capsys):
+    """``--budget S``: a 60-s run is taken as it stood at 40 s against a 40-s run of the same
+    trials: a board cleaned after 40 s is not cleaned there, its cells left come from its run log."""
+    from scp_wbc.eval.compare import outcome_at
+
+    short = dict(SPEC, time_budget=None, task="whiteboard")  # the whiteboard's own budget: 40 s
+    long = dict(short, time_budget=60.0)
+    a = [_rec(0, 0, True, sim_time=30.0), _rec(0, 1, False, 6, sim_time=40.0), _rec(0, 2, False, 9, sim_time=40.0)]
+    b = [_rec(0, 0, True, sim_time=30.0), _rec(0, 1, True, sim_time=52.5), _rec(0, 2, False, 2, sim_time=60.0)]
+    _write(tmp_path / "a", short, a)
+    _write(tmp_path / "b", long, b)
+    (tmp_path / "b" / "logs").mkdir()
+    _log([0.0, 20.0, 39.9, 40.1, 52.5], [30, 12, 6, 5, 0]).save(tmp_path / "b" / "logs" / "g0_t1.npz")
+    with pytest.raises(CompareError, match=r"time_budget.*--budget S"):
+        compare_evaluations(tmp_path / "a", tmp_path / "b")
+    with pytest.raises(CompareError, match="longer than a run"):
+        compare_evaluations(tmp_path / "a", tmp_path / "b", budget=50.0)
+    c = compare_evaluations(tmp_path / "a", tmp_path / "b", budget=40.0)
+    assert (c.success_a, c.success_b, c.gained, c.lost) == (1, 1, [], [])
+    assert c.differences == {"time_budget": (None, 60.0)} and c.budget == 40.0
+    assert c.identical == 2  # 0/1 stood at 6 cells at 40 s in both; 0/2 has no log: its cells are unknown
+    assert c.cells_left_a == 15 and c.cells_left_b is None
+    assert outcome_at(b[1], 40.0, tmp_path / "b" / "logs" / "g0_t1.npz").cells_left == 6
+    assert outcome_at(b[1], 55.0).success and outcome_at(b[2], 40.0).cells_left is None
+    at60 = compare_evaluations(tmp_path / "b", tmp_path / "b", budget=60.0)
+    assert at60.success_a == 2 and at60.cells_left_a == 2
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--budget", "40", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["budget"] == 40.0
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--budget", "40"]) == 0
+    text = capsys.readouterr().out
+    assert "every trial as it stood 40 s into it" in text and "B n/a (n/a: a trial ran past" in text
+    from scp_wbc.eval.compare import success_overlap
+
+    assert success_overlap([tmp_path / "a", tmp_path / "b", tmp_path / "b"], budget=40.0).by_count == [2, 0, 0, 1]
+    assert success_overlap([tmp_path / "b", tmp_path / "b"], budget=60.0).success == [2, 2]
+    # the task's budget named in the spec is the same budget as none named
+    _write(tmp_path / "c", dict(short, time_budget=40.0), a)
+    assert compare_evaluations(tmp_path / "a", tmp_path / "c").identical == 3
