@@ -295,6 +295,7 @@ def format_comparison(c: Comparison, a: str, b: str) -> str:
         lines.append("  gained: " + " ".join(f"{g}/{k}" for g, k in c.gained))
     if c.lost:
         lines.append("  lost:   " + " ".join(f"{g}/{k}" for g, k in c.lost))
+
     def cells(n: int | None) -> str:
         return "n/a" if n is None else str(n)
 
