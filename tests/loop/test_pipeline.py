@@ -269,7 +269,7 @@ def test_an_evaluation_runs_and_records_its_action_horizon(pipeline, tmp_path):
     assert evaluate(EvalSpec(**base), tmp_path / "ta8", progress=False)["config"]["action_horizon"] is None
 
 
-def test_a_trial_replays_with_its_evaluations_inference_steps(pipeline, tmp_path, capsys):
+def test_a_trial_replays_with_its_evaluations_inference_steps_and_action_horizon(pipeline, tmp_path, capsys):
     from scp_wbc.cli import main
     from scp_wbc.eval.loop_eval import EvalSpec, evaluate
 
