@@ -354,10 +354,19 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     controller_options = spec.effective_controller_options() + list(args.controller_option)
     steps = spec.inference_steps if args.inference_steps is None else args.inference_steps
     horizon = spec.action_horizon if args.action_horizon is None else args.action_horizon
+    if spec.method in LEARNED and (steps is not None or horizon is not None):
+        from scp_wbc.eval.episode import check_policy_settings, resolve_checkpoint
+
+        try:  # a default asked by name is the default: no change
+            steps, horizon = check_policy_settings(
+                spec.method, resolve_checkpoint(spec.task, spec.robot, spec.checkpoint), steps, horizon)
+        except MissingCheckpointError as exc:
+            print(f"scp-wbc run: {exc}", file=sys.stderr)
+            return 2
     changed = (added + ([f"--contact-frame {contact_frame}"] if contact_frame != spec.contact_frame else [])
                + [f"--controller-option {o}" for o in args.controller_option]
-               + ([f"--inference-steps {steps}"] if steps != spec.inference_steps else [])
-               + ([f"--action-horizon {horizon}"] if horizon != spec.action_horizon else []))
+               + ([f"--inference-steps {args.inference_steps}"] if steps != spec.inference_steps else [])
+               + ([f"--action-horizon {args.action_horizon}"] if horizon != spec.action_horizon else []))
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
     print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
           f"episode seed {rp.seed}, latency {spec.latency}"

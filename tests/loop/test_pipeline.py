@@ -278,8 +278,8 @@ def test_a_trial_replays_with_its_evaluations_inference_steps_and_action_horizon
                       time_budget=0.3, latency=0.05, keep_logs_per_group=0, inference_steps=2),
              tmp_path / "ev", progress=False)
     for extra, steps, horizon in (([], 2, None), (["--inference-steps", "3"], 3, None),
-                                  (["--action-horizon", "4"], 2, 4)):
-        out = tmp_path / f"run{steps}-{horizon}"
+                                  (["--action-horizon", "4"], 2, 4), (["--action-horizon", "8"], 2, None)):
+        out = tmp_path / f"run{len(list(tmp_path.glob('run*')))}"
         assert main(["run", "--from-eval", str(tmp_path / "ev"), "--trial", "0", "0", "--no-replay",
                      "--out", str(out), *extra]) == 0
         said = capsys.readouterr().out
@@ -287,4 +287,5 @@ def test_a_trial_replays_with_its_evaluations_inference_steps_and_action_horizon
         assert config["inference_steps"] == steps and config["action_horizon"] == horizon
         assert ("with --inference-steps 3" in said) == (steps == 3)
         assert ("with --action-horizon 4" in said) == (horizon == 4)
-        assert ("same outcome as the evaluation's record" in said) == (extra == [])
+        assert ("--action-horizon 8" in said) is False  # the default by name is no change
+        assert ("same outcome as the evaluation's record" in said) == (extra in ([], ["--action-horizon", "8"]))
