@@ -159,13 +159,17 @@ def time_budget(spec: dict[str, Any]) -> float:
     return float(load_task(spec["task"]).episode.time_budget)
 
 
+def _trial_keys(budget: float | None) -> tuple[str, ...]:
+    """The spec keys that must agree for the same trials: at a common ``budget`` the time budgets may differ."""
+    return SAME_TRIALS_KEYS if budget is None else tuple(k for k in SAME_TRIALS_KEYS if k != "time_budget")
+
+
 def _same_trials_specs(a: str | Path, b: str | Path,
                        budget: float | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """The two directories' ``spec.json``; :class:`CompareError` unless they hold the same trials
     (with ``budget``: whatever their time budgets, if it is no longer than either)."""
     spec_a, spec_b = _spec(a), _spec(b)
-    keys = SAME_TRIALS_KEYS if budget is None else tuple(k for k in SAME_TRIALS_KEYS if k != "time_budget")
-    other = [k for k in keys if spec_a.get(k) != spec_b.get(k)
+    other = [k for k in _trial_keys(budget) if spec_a.get(k) != spec_b.get(k)
              and not (k == "task" and same_trials_task(spec_a["task"], spec_b["task"]))
              and not (k == "time_budget" and time_budget(spec_a) == time_budget(spec_b))]
     if other:
@@ -242,9 +246,8 @@ def compare_evaluations(a: str | Path, b: str | Path, budget: float | None = Non
     outcome there.
     """
     spec_a, spec_b = _same_trials_specs(a, b, budget)
-    trial_keys = SAME_TRIALS_KEYS if budget is None else tuple(k for k in SAME_TRIALS_KEYS if k != "time_budget")
     differences = {k: (spec_a.get(k), spec_b.get(k)) for k in sorted(set(spec_a) | set(spec_b))
-                   if (k not in trial_keys + ("groups", "trials", "workers") or k == "task")
+                   if (k not in _trial_keys(budget) + ("groups", "trials", "workers") or k == "task")
                    and spec_a.get(k) != spec_b.get(k)}
     ta, tb = load_trials(a), load_trials(b)
     keys = sorted(set(ta) & set(tb))

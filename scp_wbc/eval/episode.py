@@ -64,6 +64,8 @@ class TrialSetup:
     prior: Any = None
     checkpoint: Path | None = None
     method_config: Any = None  # the method's config (scp: SCPConfig), see :func:`method_config`
+    inference_steps: int | None = None  # DDIM steps asked, None: the checkpoint's (asked by name too)
+    action_horizon: int | None = None  # policy steps per inference asked, None: the runner's 8 (by name too)
 
 
 def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | None = None,
@@ -77,7 +79,8 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
     (None: the checkpoint's ``diffusion.inference_steps``; a learned method only).
     ``action_horizon``: only checked here (a learned method, within the policy's prediction
     horizon: :func:`check_action_horizon`); the runner's
-    :attr:`~scp_wbc.eval.runner.LoopConfig.action_horizon` applies it.
+    :attr:`~scp_wbc.eval.runner.LoopConfig.action_horizon` applies it. Both are kept in the setup,
+    None where they equal the default (as :func:`check_policy_settings` gives them).
 
     ``task`` / ``robot``: a name in ``tasks/`` / ``robots/``, a YAML path, or an already loaded
     TaskConfig / RobotModel.
@@ -112,10 +115,8 @@ def load_setup(task: Any, robot: Any, method: str, *, checkpoint: str | Path | N
                                   f"placements than task {task_cfg.name!r} renders ({'; '.join(bad)}); run it "
                                   f"with the task file its demonstrations were made with")
         setup.policy = ck.deployed().eval()
-        if inference_steps is not None:
-            setup.policy.set_inference_steps(inference_steps)
-        if action_horizon is not None:
-            check_action_horizon(action_horizon, setup.policy.cfg.pred_horizon)
+        setup.inference_steps, setup.action_horizon = _apply_policy_settings(setup.policy, inference_steps,
+                                                                             action_horizon)
         if method == "scp":
             from scp_wbc.methods.demo_prior import prior_for_checkpoint
 
@@ -153,14 +154,20 @@ def check_policy_settings(method: str, checkpoint: str | Path | None, inference_
     anything) and return ``(inference_steps, action_horizon)`` with a value that equals the default
     (the checkpoint's ``diffusion.inference_steps``; the runner's action horizon, 8) as None, so an
     evaluation asked for the default by name is the default's evaluation."""
-    from scp_wbc.eval.runner import LoopConfig
-
     _policy_method(method, inference_steps, action_horizon)
     if checkpoint is None or (inference_steps is None and action_horizon is None):
         return inference_steps, action_horizon
     from scp_wbc.policy.checkpoint import load_checkpoint
 
-    policy = load_checkpoint(checkpoint).deployed()
+    return _apply_policy_settings(load_checkpoint(checkpoint).deployed(), inference_steps, action_horizon)
+
+
+def _apply_policy_settings(policy: Any, inference_steps: int | None,
+                           action_horizon: int | None) -> tuple[int | None, int | None]:
+    """Set ``inference_steps`` on ``policy`` and check ``action_horizon`` against it; both returned
+    with a value equal to the default as None."""
+    from scp_wbc.eval.runner import LoopConfig
+
     default_steps = policy.cfg.diffusion.inference_steps
     if inference_steps is not None:
         policy.set_inference_steps(inference_steps)

@@ -234,11 +234,12 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
           disturbances: dict[str, Any], method_options: list[str] | None = None, layout: Any = None,
           extra_meta: dict[str, Any] | None = None, contact_frame: str = "tool",
           controller_options: list[str] | None = None,
-          inference_steps: int | None = None, action_horizon: int | None = None) -> tuple[dict[str, Any], Any, Any]:
+          inference_steps: int | None = None,
+          action_horizon: int | None = None) -> tuple[dict[str, Any], Any, Any]:
     from scp_wbc import __version__, numerics
     from scp_wbc.control.config import CONTROLLER_DEFAULTS
     from scp_wbc.eval.commands import results_record
-    from scp_wbc.eval.episode import check_policy_settings, load_setup, run_trial
+    from scp_wbc.eval.episode import load_setup, run_trial
     from scp_wbc.eval.loop_viewer import LoopViewer
     from scp_wbc.eval.metrics import aggregate, trial_metrics
     from scp_wbc.eval.runner import Disturbances, LoopConfig
@@ -247,7 +248,7 @@ def _play(task: str, robot: str, method: str, *, checkpoint: str | None, demos: 
     setup = load_setup(task, robot, method, checkpoint=checkpoint, demos=demos, ee_frame=ee_frame,
                        method_options=method_options or (), inference_steps=inference_steps,
                        action_horizon=action_horizon)
-    inference_steps, action_horizon = check_policy_settings(method, setup.checkpoint, inference_steps, action_horizon)
+    inference_steps, action_horizon = setup.inference_steps, setup.action_horizon  # defaults by name: None
     out.mkdir(parents=True, exist_ok=True)
     viewer = None
     if viz or replay:

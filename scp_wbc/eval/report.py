@@ -248,6 +248,12 @@ def checkpoint_option(checkpoint: str | None, task: str, robot: str) -> str | No
     return f"checkpoint={path.as_posix()}"
 
 
+def policy_options(cfg: dict[str, Any]) -> list[str]:
+    """The policy settings a record's config or a spec names (``inference_steps=N``,
+    ``action_horizon=N``; None, the default, names none)."""
+    return [f"{k}={cfg[k]}" for k in ("inference_steps", "action_horizon") if cfg.get(k) is not None]
+
+
 def method_key(r: dict[str, Any], with_checkpoint: bool = False) -> str:
     """A record's column: its method, followed by the method and controller options it ran with, the
     DDIM steps when not the checkpoint's (``inference_steps=N``), the action horizon when not the
@@ -255,10 +261,7 @@ def method_key(r: dict[str, Any], with_checkpoint: bool = False) -> str:
     checkpoint other than the task's default (:func:`checkpoint_option`)."""
     cfg = r.get("config") or {}
     opts = list(cfg.get("method_options") or []) + list(cfg.get("controller_options") or [])
-    if cfg.get("inference_steps") is not None:
-        opts.append(f"inference_steps={cfg['inference_steps']}")
-    if cfg.get("action_horizon") is not None:
-        opts.append(f"action_horizon={cfg['action_horizon']}")
+    opts += policy_options(cfg)
     if with_checkpoint:
         ckpt = checkpoint_option(cfg.get("checkpoint"), str(r.get("task", "?")), str(r.get("robot", "iiwa14")))
         opts += [ckpt] if ckpt else []

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from scp_wbc.eval.compare import CompareError, check_same_trials, load_trials, sign_test
-from scp_wbc.eval.report import LABELS, METHOD_ORDER, TASK_ORDER, checkpoint_option
+from scp_wbc.eval.report import LABELS, METHOD_ORDER, TASK_ORDER, checkpoint_option, policy_options
 
 log = logging.getLogger(__name__)
 
@@ -58,10 +58,7 @@ def variant_label(spec: dict[str, Any]) -> str:
     extra = list(spec.get("method_options") or []) + list(spec.get("controller_options") or [])
     if spec.get("contact_frame", "tool") != "tool":
         extra.append(f"contact_frame={spec['contact_frame']}")
-    if spec.get("inference_steps") is not None:
-        extra.append(f"inference_steps={spec['inference_steps']}")
-    if spec.get("action_horizon") is not None:
-        extra.append(f"action_horizon={spec['action_horizon']}")
+    extra += policy_options(spec)
     ckpt = checkpoint_option(spec.get("checkpoint"), str(spec.get("task")), str(spec.get("robot")))
     if ckpt:
         extra.append(ckpt)
