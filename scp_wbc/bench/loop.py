@@ -4,7 +4,9 @@ Uses the committed checkpoint of the task (``checkpoints/<task>-<robot>.pt``) or
 without one it records two short scripted demonstrations and trains the ``cpu`` policy for a few
 steps (same network, so the same inference cost; its motion is not meaningful). Figures:
 ``rtf_<method>`` (sim s / wall s), ``stage_<method>_<stage>`` (mean ms per call) and
-``policy_latency_<method>`` (mean ms per inference).
+``policy_latency_<method>`` (mean ms per inference). ``--inference-steps`` and ``--action-horizon``
+apply to the learned methods timed (the runner's T_a = 8 and the checkpoint's DDIM steps by
+default); every figure of a learned method records the values it ran with.
 """
 
 from __future__ import annotations
@@ -25,6 +27,10 @@ def add_arguments(p: Any) -> None:
     p.add_argument("--methods", nargs="+", default=["scp", "dp", "mdp", "acp", "expert"], help="methods to time")
     p.add_argument("--checkpoint", default=None, help="policy checkpoint (default: the committed one)")
     p.add_argument("--duration", type=float, default=4.0, help="simulated seconds per method (default 4)")
+    p.add_argument("--inference-steps", type=int, default=None, metavar="N",
+                   help="DDIM steps per inference of the learned methods (default: the checkpoint's)")
+    p.add_argument("--action-horizon", type=int, default=None, metavar="N",
+                   help="policy steps executed per inference (T_a) by the learned methods (default 8)")
 
 
 def _tiny_checkpoint(task: Any, robot: Any, folder: Path) -> Path:
@@ -57,11 +63,17 @@ def run(args: Any) -> list[dict[str, Any]]:
     import torch
 
     from scp_wbc.bench import figure
+    from scp_wbc.config import ConfigError
     from scp_wbc.eval.episode import default_checkpoint, load_setup, run_trial
     from scp_wbc.eval.runner import LoopConfig
+    from scp_wbc.methods.registry import LEARNED
     from scp_wbc.robot import load_robot
     from scp_wbc.sim.task import load_task
 
+    asked = args.inference_steps is not None or args.action_horizon is not None
+    if asked and not any(m in LEARNED for m in args.methods):
+        raise ConfigError(f"--inference-steps / --action-horizon: none of {', '.join(args.methods)} runs a policy "
+                          f"(only {', '.join(LEARNED)} do)")
     torch.set_num_threads(2)
     task = load_task(args.task)
     robot = load_robot(args.robot)
@@ -75,10 +87,19 @@ def run(args: Any) -> list[dict[str, Any]]:
     out = []
     try:
         for m in args.methods:
-            setup = load_setup(task, robot, m, checkpoint=ckpt if m != "expert" else None)
-            loop = LoopConfig(time_budget=args.duration, stop_on_unsafe=False, stop_when_clean=False)
+            learned = m in LEARNED
+            setup = load_setup(task, robot, m, checkpoint=ckpt if learned else None,
+                               inference_steps=args.inference_steps if learned else None,
+                               action_horizon=args.action_horizon if learned else None)
+            horizon = setup.action_horizon or LoopConfig.action_horizon
+            loop = LoopConfig(time_budget=args.duration, stop_on_unsafe=False, stop_when_clean=False,
+                              action_horizon=horizon)
             _, res = run_trial(setup, seed=0, loop=loop)
-            extra = {"task": task.name, "robot": robot.name, "method": m, "checkpoint": trained if m != "expert" else None}
+            extra: dict[str, Any] = {"task": task.name, "robot": robot.name, "method": m,
+                                     "checkpoint": trained if learned else None}
+            if learned:
+                extra.update(inference_steps=setup.policy.cfg.diffusion.inference_steps
+                             if setup.inference_steps is None else setup.inference_steps, action_horizon=horizon)
             out.append(figure(BENCH, f"rtf_{m}", res.rtf, "sim_s/wall_s", **extra))
             for stage, s in sorted(res.timing.items()):
                 out.append(figure(BENCH, f"stage_{m}_{stage}", s["mean_ms"], "ms", calls=s["calls"], **extra))
