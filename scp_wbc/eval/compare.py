@@ -207,7 +207,8 @@ def outcome_at(record: dict[str, Any], budget: float | None, log: str | Path | N
     """Trial ``record`` (a ``trials.jsonl`` line) as it stood ``budget`` s into it (None: at its end).
 
     A trial that ended by then (clean, or stopped by an unsafe event) is its record; one that ran on
-    past it is not clean there and had no unsafe event (the first one ends a trial), and its cells
+    past it is not clean there and had no unsafe event (an evaluation ends a trial at its first:
+    ``LoopConfig.stop_on_unsafe``, which ``scp-wbc eval`` does not turn off), and its cells
     left are read from its run log ``log`` (``stains_remaining`` at the last sample up to
     ``budget``), None without one."""
     end = float(record.get("sim_time") or 0.0)
