@@ -98,8 +98,8 @@ def run(args: Any) -> list[dict[str, Any]]:
             extra: dict[str, Any] = {"task": task.name, "robot": robot.name, "method": m,
                                      "checkpoint": trained if learned else None}
             if learned:
-                extra.update(inference_steps=setup.policy.cfg.diffusion.inference_steps
-                             if setup.inference_steps is None else setup.inference_steps, action_horizon=horizon)
+                extra.update(inference_steps=setup.policy.cfg.diffusion.inference_steps,  # set_inference_steps keeps it
+                             action_horizon=horizon)
             out.append(figure(BENCH, f"rtf_{m}", res.rtf, "sim_s/wall_s", **extra))
             for stage, s in sorted(res.timing.items()):
                 out.append(figure(BENCH, f"stage_{m}_{stage}", s["mean_ms"], "ms", calls=s["calls"], **extra))
