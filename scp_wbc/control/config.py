@@ -273,7 +273,10 @@ class ImpedanceConfig:
     damping ``D = 2 damping_ratio sqrt(K Lambda)`` with the task-space inertia diagonal.
     ``enforce_limits`` passes the impedance torque through the limit QP (joint position viability,
     velocity and torque limits; unchanged while none binds); otherwise it is only clipped to the
-    torque limits.
+    torque limits. ``rotate_stiffness``: a stiffness given along a frame's axes (ACP's, along the
+    tool's) acts as the full world matrix ``R K R^T``; off, only that matrix's diagonal acts (as in
+    revisions 1 and 2 of these defaults, :data:`CONTROLLER_DEFAULTS`), which on a tilted tool mixes
+    the stiff tangential axes into the normal one.
     """
 
     stiffness: list[float] = field(default_factory=lambda: [800.0, 800.0, 800.0, 60.0, 60.0, 60.0])
@@ -281,6 +284,7 @@ class ImpedanceConfig:
     nullspace_stiffness: float = 10.0
     nullspace_damping: float | None = None
     enforce_limits: bool = True
+    rotate_stiffness: bool = True
 
     def validate(self, source: str) -> None:
         if len(self.stiffness) != 6 or any(k < 0 for k in self.stiffness):
@@ -327,13 +331,18 @@ class ControllerConfig:
 
 #: Revision of :class:`ControllerConfig`'s defaults. What was recorded under an earlier revision
 #: (an evaluation's ``spec.json``, a dataset's attributes) runs again with :func:`defaults_options`.
-CONTROLLER_DEFAULTS = 2
-_DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {1: ("force.friction_compensation=0",), 2: ()}
+CONTROLLER_DEFAULTS = 3
+_DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {
+    1: ("force.friction_compensation=0", "impedance.rotate_stiffness=false"),
+    2: ("impedance.rotate_stiffness=false",),
+    3: (),
+}
 
 
 def defaults_options(revision: int) -> list[str]:
     """The ``KEY=VALUE`` options of the ``controller:`` block that turn today's defaults into those
-    of ``revision``: 1, before the friction feed-forward was on by default; 2, today's.
+    of ``revision``: 1, before the friction feed-forward was on by default; 2, before the impedance
+    law rotated a tool-frame stiffness as a whole (``impedance.rotate_stiffness``); 3, today's.
 
     Raises:
         ConfigError: an unknown revision.

@@ -426,11 +426,17 @@ class WholeBodyController:
         while no limit binds."""
         perf = time.perf_counter
         times = status.stage_times
-        stiffness = reference.stiffness if reference.stiffness is not None else np.asarray(self.config.impedance.stiffness)
-        if (np.asarray(stiffness) < 0).any():
+        stiffness = np.asarray(reference.stiffness if reference.stiffness is not None
+                               else self.config.impedance.stiffness, float)
+        if (stiffness < 0).any():
             return self._fallback(status, "negative stiffness", state.dq)
+        frame = reference.stiffness_frame
+        if frame is not None and not self.config.impedance.rotate_stiffness:  # revisions 1, 2: the diagonal
+            R2 = np.asarray(frame, float) ** 2
+            stiffness = np.concatenate([R2 @ stiffness[:3], R2 @ stiffness[3:]])
+            frame = None
         bias = self._damp_comp * state.dq
-        tau = self.impedance.compute(state, reference.pose, stiffness, reference.twist) + bias
+        tau = self.impedance.compute(state, reference.pose, stiffness, reference.twist, frame) + bias
         lim = self.torque_limit.tau_lim
         if (np.abs(tau) > lim).any():  # what cannot be applied is not asked of the QP either
             status.active_limits.extend(f"torque[{i}]" for i in np.flatnonzero(np.abs(tau) > lim))

@@ -20,8 +20,10 @@ class Reference:
         accel: (6,) reference classical acceleration [m/s^2; rad/s^2], world axes (feed-forward).
         force_normal: normal force reference (N, pushing into the surface); ``None`` uses the
             configured ``force_ref``.
-        stiffness: (6,) impedance stiffness [N/m x3; N m/rad x3] for ``mode: impedance``;
-            ``None`` uses the configured default.
+        stiffness: (6,) impedance stiffness [N/m x3; N m/rad x3] for ``mode: impedance``, along
+            the axes of ``stiffness_frame``; ``None`` uses the configured default.
+        stiffness_frame: (3, 3) world <- stiffness frame (e.g. the tool's rotation); ``None``:
+            world axes.
     """
 
     pose: np.ndarray
@@ -29,6 +31,7 @@ class Reference:
     accel: np.ndarray = field(default_factory=lambda: np.zeros(6))
     force_normal: float | None = None
     stiffness: np.ndarray | None = None
+    stiffness_frame: np.ndarray | None = None
 
     def is_finite(self) -> bool:
         """True when every number in the reference is finite."""
@@ -38,6 +41,8 @@ class Reference:
             ok = ok and bool(np.isfinite(self.force_normal))
         if self.stiffness is not None:
             ok = ok and bool(np.all(np.isfinite(self.stiffness)))
+        if self.stiffness_frame is not None:
+            ok = ok and bool(np.all(np.isfinite(self.stiffness_frame)))
         return ok
 
 

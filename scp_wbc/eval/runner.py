@@ -523,7 +523,8 @@ class ClosedLoop:
             impedance = cmd.mode == "impedance"
             ref = Reference(pose=cmd.virtual_target if impedance and cmd.virtual_target is not None else cmd.pose,
                             twist=cmd.twist, accel=cmd.accel, force_normal=cmd.force_normal,
-                            stiffness=world_stiffness(cmd) if impedance else None)
+                            stiffness=cmd.stiffness if impedance else None,
+                            stiffness_frame=cmd.stiffness_frame if impedance else None)
             contact_frame = None
             if cmd.contact_normal is not None:
                 contact_frame = ContactFrame(point=cmd.contact_point, normal=cmd.contact_normal,
@@ -729,16 +730,6 @@ def intents_from_policy(pred: Any, t_obs: float) -> Intents:
     return Intents(times=times, positions=pos, quats=np.asarray(get("quats"), float), force=get("force"),
                    stiffness=get("stiffness"), target_offset=get("vt_offset"),
                    latency_s=float(lat) / 1e3 if lat is not None else 0.0)
-
-
-def world_stiffness(cmd: Command) -> np.ndarray | None:
-    """Diagonal world-frame stiffness from a tool-frame one: ``diag(R K R^T)``, per block."""
-    if cmd.stiffness is None:
-        return None
-    K = np.asarray(cmd.stiffness, float)
-    R = cmd.stiffness_frame if cmd.stiffness_frame is not None else np.eye(3)
-    R2 = R ** 2
-    return np.concatenate([R2 @ K[:3], R2 @ K[3:]])
 
 
 def guard_joint_limits(ctrl: Any, tau: np.ndarray) -> np.ndarray:

@@ -63,15 +63,15 @@ def resumable_attrs(out: str | Path, attrs: dict[str, Any]) -> dict[str, Any]:
     on an earlier revision of the controller defaults; otherwise ``attrs`` unchanged (a new dataset,
     or one :meth:`ReplayBuffer.open_or_create` compares).
 
-    A dataset that stores ``controller_options`` but no ``controller_defaults`` was recorded under
-    revision 1: it is the same controller when the options asked for now are its own plus those
-    that restore revision 1's defaults (:func:`~scp_wbc.control.config.defaults_options`), in any
-    order.
+    A dataset that stores ``controller_options`` was recorded under the revision it stores as
+    ``controller_defaults`` (1 when it stores none): it is the same controller when the options asked
+    for now are its own plus those that restore that revision's defaults
+    (:func:`~scp_wbc.control.config.defaults_options`), in any order.
 
     Raises:
-        SchemaMismatchError: a revision-1 dataset asked to go on under another controller.
+        SchemaMismatchError: a dataset of an earlier revision asked to go on under another controller.
     """
-    from scp_wbc.control.config import defaults_options
+    from scp_wbc.control.config import CONTROLLER_DEFAULTS, defaults_options
 
     path = Path(out)
     if not (path.exists() and any(path.iterdir())):
@@ -80,16 +80,22 @@ def resumable_attrs(out: str | Path, attrs: dict[str, Any]) -> dict[str, Any]:
         stored = ReplayBuffer.open(path, "r").attrs
     except (ValueError, OSError, KeyError):  # not a dataset: the resume check reports it
         return attrs
-    if "controller_options" not in stored or "controller_defaults" in stored:
+    if "controller_options" not in stored:
+        return attrs
+    revision = stored.get("controller_defaults", 1)
+    if not isinstance(revision, int) or revision >= CONTROLLER_DEFAULTS:
         return attrs
     old = list(stored["controller_options"])
-    if sorted(old + defaults_options(1)) != sorted(attrs["controller_options"]):
+    restore = defaults_options(revision)
+    if sorted(old + restore) != sorted(attrs["controller_options"]):
         raise SchemaMismatchError(
-            f"{path}: recorded under revision 1 of the controller defaults with controller options {old}; "
-            f"it goes on only with the same controller: --controller-option "
-            f"{' --controller-option '.join(old + defaults_options(1))}")
+            f"{path}: recorded under revision {revision} of the controller defaults with controller options "
+            f"{old}; it goes on only with the same controller: --controller-option "
+            f"{' --controller-option '.join(old + restore)}")
     same = {k: v for k, v in attrs.items() if k != "controller_defaults"}
     same["controller_options"] = old
+    if "controller_defaults" in stored:
+        same["controller_defaults"] = revision
     return same
 
 

@@ -318,15 +318,44 @@ def test_acp_uses_predicted_stiffness_and_virtual_target():
         m.plan(Intents(times=it.times, positions=it.positions, quats=it.quats), rs, 0.7)
 
 
-def test_world_stiffness_rotates_the_normal_stiffness():
-    from scp_wbc.eval.runner import world_stiffness
-    from scp_wbc.methods.base import Command
+def test_acp_stiffness_is_along_the_tool_axes_and_the_loop_passes_them_on(monkeypatch):
+    """ACP's command gives its stiffness in the frame of the reference pose; the closed loop hands
+    the controller that stiffness with that frame (the impedance law rotates it as a whole), not a
+    world diagonal of it."""
+    from scp_wbc.control import WholeBodyController
+    from scp_wbc.eval.runner import ClosedLoop, LoopConfig, to_run_log
+    from scp_wbc.methods.replay_policy import ReplayPolicy
+    from scp_wbc.robot import load_robot
+    from scp_wbc.sim.stains import StainField
+    from scp_wbc.sim.task import load_task
 
-    R = qt.quat_to_matrix(qt.quat_from_rotvec(np.array([np.pi / 2, 0, 0])))  # tool z -> world -y
-    cmd = Command(pose=np.eye(4), twist=np.zeros(6), accel=np.zeros(6), stiffness=np.array([2000, 2000, 500, 60, 60, 60.]),
-                  stiffness_frame=R)
-    K = world_stiffness(cmd)
-    np.testing.assert_allclose(K[:3], [2000, 500, 2000], atol=1e-9)
+    m = make_method("acp")
+    rs = _state()
+    m.reset(None, rs, 0.0)
+    m.plan(_line_intents(), rs, 0.05)
+    cmd = m.reference(1.0)
+    np.testing.assert_allclose(cmd.stiffness_frame, cmd.pose[:3, :3])
+
+    seen = []
+    update = WholeBodyController.update
+
+    def spy(self, q, dq, tau, ref, contact=None):
+        if ref.stiffness is not None:
+            seen.append((ref.stiffness.copy(), ref.stiffness_frame.copy(), ref.pose[:3, :3].copy()))
+        return update(self, q, dq, tau, ref, contact)
+
+    monkeypatch.setattr(WholeBodyController, "update", spy)
+    task, robot = load_task("windscreen"), load_robot("iiwa14")
+    expert = ClosedLoop(task, robot, make_method("expert"), loop=LoopConfig(time_budget=0.3)).run(
+        StainField.from_spec(task.stains, task.surface.size, np.random.default_rng(0)), seed=0)
+    policy = ReplayPolicy(to_run_log(expert))
+    ClosedLoop(task, robot, make_method("acp"), policy, loop=LoopConfig(time_budget=0.6, latency=0.05)).run(
+        StainField.from_spec(task.stains, task.surface.size, np.random.default_rng(0)), seed=0)
+    assert len(seen) > 100
+    K, frame, R = seen[-1]
+    np.testing.assert_allclose(frame, R, atol=1e-12)  # the virtual target's rotation is the pose's
+    assert K[0] == K[1] == 1500.0 and K[2] < K[0]  # tool-frame values, tangential stiff, normal soft
+    assert abs(frame[2, 2]) < 0.95  # the windscreen tilts the tool: a world diagonal would differ
 
 
 def test_unknown_method_is_a_clear_error():

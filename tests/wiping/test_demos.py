@@ -208,7 +208,7 @@ def test_eval_cli_writes_results(small_task_file, tmp_path):
               "peak_acc", "unsafe_events", "trials", "seed", "config", "version"):
         assert k in r
     assert r["task"] == "whiteboard_small" and r["method"] == "expert" and r["trials"] == 1
-    assert r["config"]["controller_defaults"] == 2
+    assert r["config"]["controller_defaults"] == 3
     assert r["success_mean"] == 1.0 and r["awt"] >= 1.0 and r["unsafe_events"] == 0
     assert 0.0 < r["sae_pos_mm"] < 15.0 and r["sae_ori_deg"] < 10.0
     assert cli_main(["eval", "--task", str(small_task_file), "--method", "nope", "--out", str(out)]) == 2
@@ -229,24 +229,33 @@ def test_controller_options_are_applied_and_recorded(small_task_file, tmp_path, 
     assert ReplayBuffer.open(out, "r").n_episodes == 1
 
 
+@pytest.mark.parametrize("revision", [1, 2])
 def test_a_dataset_of_the_earlier_controller_defaults_goes_on_only_under_that_controller(small_task_file, tmp_path,
-                                                                                          capsys):
-    """Recorded before the friction feed-forward was on by default (no ``controller_defaults`` stored):
-    resumed with its own options plus ``force.friction_compensation=0`` (the same controller), refused
-    with its options alone (today's defaults would change the controller mid-dataset)."""
+                                                                                          capsys, revision):
+    """Recorded before the friction feed-forward was on by default (revision 1: no
+    ``controller_defaults`` stored) or before the impedance law rotated a tool-frame stiffness
+    (revision 2): resumed with its own options plus those that restore its revision (the same
+    controller), refused with its options alone (today's defaults would change the controller
+    mid-dataset). The dataset keeps what it stored."""
     import zarr
 
-    out = tmp_path / "rev1.zarr"
+    from scp_wbc.control import defaults_options
+
+    out = tmp_path / f"rev{revision}.zarr"
     opt = "normal_alignment.follow_reference=false"
     args = ["demos", "--task", str(small_task_file), "--out", str(out), "--no-progress", "--controller-option", opt]
     assert cli_main(args + ["--episodes", "1"]) == 0
-    assert ReplayBuffer.open(out, "r").attrs["controller_defaults"] == 2
+    assert ReplayBuffer.open(out, "r").attrs["controller_defaults"] == 3
     root = zarr.open_group(str(out), mode="r+")
-    del root.attrs["controller_defaults"]  # as the earlier code wrote it
+    if revision == 1:
+        del root.attrs["controller_defaults"]  # as the earlier code wrote it
+    else:
+        root.attrs["controller_defaults"] = 2
     assert cli_main(args + ["--episodes", "2"]) == 2
-    assert "force.friction_compensation=0" in capsys.readouterr().err
+    assert "impedance.rotate_stiffness=false" in capsys.readouterr().err
     assert ReplayBuffer.open(out, "r").n_episodes == 1
-    assert cli_main(args + ["--episodes", "2", "--controller-option", "force.friction_compensation=0"]) == 0
+    restore = [a for o in reversed(defaults_options(revision)) for a in ("--controller-option", o)]
+    assert cli_main(args + ["--episodes", "2"] + restore) == 0
     rb = ReplayBuffer.open(out, "r")
-    assert rb.n_episodes == 2
-    assert rb.attrs["controller_options"] == [opt] and "controller_defaults" not in rb.attrs
+    assert rb.n_episodes == 2 and rb.attrs["controller_options"] == [opt]
+    assert rb.attrs.get("controller_defaults") == (None if revision == 1 else 2)
