@@ -270,7 +270,8 @@ class ImpedanceConfig:
     """Cartesian impedance law (``mode: impedance``, the ACP baseline).
 
     ``stiffness`` [N/m x3, N m/rad x3] is the default when a reference carries none;
-    damping ``D = 2 damping_ratio sqrt(K Lambda)`` with the task-space inertia diagonal.
+    damping ``D = 2 damping_ratio sqrt(K Lambda)`` with the task-space inertia's diagonal along the
+    stiffness's axes.
     ``enforce_limits`` passes the impedance torque through the limit QP (joint position viability,
     velocity and torque limits; unchanged while none binds); otherwise it is only clipped to the
     torque limits. ``rotate_stiffness``: a stiffness given along a frame's axes (ACP's, along the

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from scp_wbc.config import ConfigError
+from scp_wbc.control import CONTROLLER_DEFAULTS
 from scp_wbc.eval.episode import load_setup, method_config, method_kwargs
 from scp_wbc.eval.loop_eval import EvalSpec, evaluate, load_spec, resolved_method
 from scp_wbc.methods.mdp import MDPConfig, MDPMethod
@@ -15,7 +16,8 @@ from scp_wbc.methods.registry import make_method
 _SPEC = {"task": "whiteboard", "robot": "iiwa14", "groups": 1, "trials": 1, "seed": 0,
          "checkpoint": None, "demos": None, "ee_frame": None, "time_budget": 0.2, "latency": "measured",
          "workers": 1, "keep_logs_per_group": 0, "save_all_logs": False, "disturbances": {},
-         "method_options": [], "contact_frame": "tool", "controller_options": [], "controller_defaults": 2}
+         "method_options": [], "contact_frame": "tool", "controller_options": [],
+         "controller_defaults": CONTROLLER_DEFAULTS}  # today's controller: these tests are about the primitive
 
 
 def test_each_revision_names_the_options_that_restore_it():
