@@ -192,7 +192,7 @@ def test_impedance_with_limit_filter_keeps_joints_inside(robot):
     assert worst_q <= 0.0 and worst_dq <= 1.0
 
 
-def _wrench_of(ctrl, state, tau):
+def _wrench_of(state, tau):
     """The task-space wrench (6,) [N; N m] a torque applies at the tool: ``Jbar^T (tau - h)``
     (the null-space torque does not show through ``Jbar^T``)."""
     Minv_JT = np.linalg.solve(state.M, state.J.T)
@@ -201,8 +201,9 @@ def _wrench_of(ctrl, state, tau):
 
 
 def test_impedance_stiffness_along_a_tilted_tool_acts_as_a_rotated_matrix(robot):
-    """A tool tilted 30 degrees about world x, soft along its own z (400 N/m) and stiff across
-    (1500 N/m): a 1 cm error along the tool's z pulls 4 N along it and nothing across. The world
+    """A stiffness frame tilted 30 degrees about world x (a tilted tool's), soft along its z
+    (400 N/m) and stiff across (1500 N/m): a 1 cm error along that z pulls 4 N along it and
+    nothing across. The world
     diagonal of ``R K R^T`` alone (revisions 1 and 2, ``impedance.rotate_stiffness`` off) pulls
     8.1 N along it and 2.4 N across."""
     from scp_wbc import quaternion as qt
@@ -217,7 +218,7 @@ def test_impedance_stiffness_along_a_tilted_tool_acts_as_a_rotated_matrix(robot)
     target[:3, 3] = state.p + 0.01 * z
     K = np.array([1500.0, 1500.0, 400.0, 60.0, 60.0, 60.0])
     ctrl = WholeBodyController(robot, ControllerConfig(mode="impedance"))
-    F = _wrench_of(ctrl, state, ctrl.impedance.compute(state, target, K, frame=R))
+    F = _wrench_of(state, ctrl.impedance.compute(state, target, K, frame=R))
     np.testing.assert_allclose(F[:3], 4.0 * z, atol=1e-3)
     np.testing.assert_allclose(F[3:], 0.0, atol=1e-3)
     diagonal = 1500.0 + (400.0 - 1500.0) * z ** 2  # diag(R K R^T), translation block
@@ -227,5 +228,5 @@ def test_impedance_stiffness_along_a_tilted_tool_acts_as_a_rotated_matrix(robot)
         c = WholeBodyController(robot, cfg)  # the limit filter included: nothing binds at rest
         tau, st = c.update(robot.q_home, np.zeros(robot.n), None, Reference(pose=target, stiffness=K, stiffness_frame=R))
         assert not st.fallback
-        np.testing.assert_allclose(_wrench_of(c, c.state, tau)[:3], want, atol=2e-3)
+        np.testing.assert_allclose(_wrench_of(c.state, tau)[:3], want, atol=2e-3)
     assert float(want @ z) == pytest.approx(8.125) and np.linalg.norm(want - (want @ z) * z) > 2.3
