@@ -18,7 +18,8 @@ class CartesianImpedance:
     task-space inertia, and ``N^T = I - J^T Jbar^T`` the dynamically consistent null-space
     projector (``Jbar = M^-1 J^T Lambda``). A stiffness given along the tool's axes is thus a
     full world stiffness ``R_K K R_K^T``, not its diagonal. The caller clips the result to the
-    torque limits.
+    torque limits. After each call ``spring`` (``K B^T e_v``) and ``damping`` (``-D B^T v``) hold
+    the two parts of the commanded wrench (6,) [N x3; N m x3] along the stiffness frame's axes.
     """
 
     def __init__(self, q_nullspace: np.ndarray, damping_ratio: float = 1.0, nullspace_stiffness: float = 10.0,
@@ -27,6 +28,8 @@ class CartesianImpedance:
         self.damping_ratio = damping_ratio
         self.k_ns = nullspace_stiffness
         self.d_ns = 2.0 * np.sqrt(nullspace_stiffness) if nullspace_damping is None else nullspace_damping
+        self.spring = np.zeros(6)
+        self.damping = np.zeros(6)
 
     def compute(self, state: RobotState, target: np.ndarray, stiffness: np.ndarray,
                 target_twist: np.ndarray | None = None, frame: np.ndarray | None = None) -> np.ndarray:
@@ -43,12 +46,14 @@ class CartesianImpedance:
         v = state.twist if target_twist is None else state.twist - target_twist
         if frame is None:
             D = 2.0 * self.damping_ratio * np.sqrt(K * np.maximum(np.diag(Lambda), 0.0))
-            F = K * e - D * v
+            self.spring, self.damping = K * e, -D * v
+            F = self.spring + self.damping
         else:
             B = np.zeros((6, 6))
             B[:3, :3] = B[3:, 3:] = np.asarray(frame, float)
             D = 2.0 * self.damping_ratio * np.sqrt(K * np.maximum(np.diag(B.T @ Lambda @ B), 0.0))
-            F = B @ (K * (B.T @ e) - D * (B.T @ v))
+            self.spring, self.damping = K * (B.T @ e), -D * (B.T @ v)
+            F = B @ (self.spring + self.damping)
         tau_ns = self.k_ns * (self.q_nullspace - state.q) - self.d_ns * state.dq
         Jbar = Minv_JT @ Lambda
         tau_ns = tau_ns - J.T @ (Jbar.T @ tau_ns)

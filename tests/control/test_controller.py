@@ -226,7 +226,36 @@ def test_impedance_stiffness_along_a_tilted_tool_acts_as_a_rotated_matrix(robot)
     for rotate, want in ((True, 4.0 * z), (False, diagonal * 0.01 * z)):
         cfg.impedance.rotate_stiffness = rotate
         c = WholeBodyController(robot, cfg)  # the limit filter included: nothing binds at rest
-        tau, st = c.update(robot.q_home, np.zeros(robot.n), None, Reference(pose=target, stiffness=K, stiffness_frame=R))
+        ref = Reference(pose=target, stiffness=K, stiffness_frame=R)
+        tau, st = c.update(robot.q_home, np.zeros(robot.n), None, ref)
         assert not st.fallback
         np.testing.assert_allclose(_wrench_of(c.state, tau)[:3], want, atol=2e-3)
     assert float(want @ z) == pytest.approx(8.125) and np.linalg.norm(want - (want @ z) * z) > 2.3
+
+
+def test_impedance_reports_its_wrench_split_into_spring_and_damping(robot):
+    """The law's ``spring`` and ``damping`` (along the stiffness frame's axes) add up to the
+    wrench its torque applies; a tool moving 0.1 m/s along the frame's z towards a reference that
+    moves 0.2 m/s the same way is damped forwards (pushed along +z), at rest it is damped back."""
+    from scp_wbc import quaternion as qt
+    from scp_wbc.control.state import RobotState
+
+    R = qt.quat_to_matrix(qt.quat_from_rotvec(np.array([np.pi / 6, 0.0, 0.0])))
+    z = R[:, 2]
+    K = np.array([1500.0, 1500.0, 400.0, 60.0, 60.0, 60.0])
+    ctrl = WholeBodyController(robot, ControllerConfig(mode="impedance"))
+    state = RobotState(robot)
+    state.update(robot.q_home, np.zeros(robot.n))
+    dq = np.linalg.pinv(state.J) @ np.concatenate([0.1 * z, np.zeros(3)])
+    state.update(robot.q_home, dq)
+    target = np.eye(4)
+    target[:3, :3] = state.R
+    target[:3, 3] = state.p + 0.01 * z
+    for ref_speed, sign in ((0.2, 1.0), (0.0, -1.0)):
+        twist = np.concatenate([ref_speed * z, np.zeros(3)])
+        tau = ctrl.impedance.compute(state, target, K, twist, frame=R)
+        law = ctrl.impedance
+        np.testing.assert_allclose(law.spring[:3], [0.0, 0.0, 4.0], atol=1e-6)
+        assert sign * law.damping[2] > 1.0 and np.abs(law.damping[:2]).max() < 1e-3 * abs(law.damping[2])
+        np.testing.assert_allclose(_wrench_of(state, tau), np.kron(np.eye(2), R) @ (law.spring + law.damping),
+                                   atol=1e-3)
