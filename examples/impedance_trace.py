@@ -65,7 +65,7 @@ def main() -> None:
     try:
         loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
         log, result = run_trial(setup, seed=rp.seed, layout=rp.layout, loop=loop,
-                           disturbances=Disturbances(**dict(spec.disturbances)))
+                                disturbances=Disturbances(**dict(spec.disturbances)))
     finally:
         WholeBodyController.update = update
     rows = np.array(ticks)
