@@ -183,7 +183,8 @@ def method_config(method: str, options: list[str] | tuple[str, ...], task: Any =
 
     ``scp``: the task's section (``scp:`` in the task file) or :class:`~scp_wbc.methods.scp.SCPConfig`
     (e.g. ``free_distance=[0.03,0.06]`` or ``primitive.max_speed=0.3``); ``mdp``:
-    :class:`~scp_wbc.methods.mdp.MDPConfig` (``primitive.KEY=VALUE`` only).
+    :class:`~scp_wbc.methods.mdp.MDPConfig` (``primitive.KEY=VALUE`` only); ``acp``:
+    :class:`~scp_wbc.methods.acp.ACPConfig` (e.g. ``tangential_stiffness=800``).
 
     Raises:
         ConfigError: options for a method without a config, or an unknown key / bad value.
@@ -194,9 +195,13 @@ def method_config(method: str, options: list[str] | tuple[str, ...], task: Any =
         from scp_wbc.methods.mdp import MDPConfig
 
         return apply_overrides(MDPConfig(), list(options), "--method-option") if options else MDPConfig()
+    if method == "acp":
+        from scp_wbc.methods.acp import ACPConfig
+
+        return apply_overrides(ACPConfig(), list(options), "--method-option") if options else ACPConfig()
     if method != "scp":
         if options:
-            raise ConfigError(f"--method-option: method {method!r} takes no options (only scp and mdp do)")
+            raise ConfigError(f"--method-option: method {method!r} takes no options (only scp, mdp and acp do)")
         return None
     from scp_wbc.methods.scp import SCPConfig
 
@@ -213,6 +218,10 @@ def method_kwargs(setup: TrialSetup) -> dict[str, Any]:
         kw["config"] = cfg if cfg is not None else method_config("scp", (), setup.task)
     if setup.method_name == "mdp" and setup.method_config is not None:
         kw["primitive"] = setup.method_config.primitive
+    if setup.method_name == "acp" and setup.method_config is not None:
+        c = setup.method_config
+        kw.update(tangential_stiffness=c.tangential_stiffness, rotational_stiffness=c.rotational_stiffness,
+                  max_offset=c.max_offset)
     if setup.method_name == "acp" and setup.policy is not None:
         acp = getattr(getattr(setup.policy, "cfg", None), "acp", None)
         if acp is not None:

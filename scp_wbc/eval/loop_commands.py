@@ -53,7 +53,7 @@ def _add_method_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method-option", action="append", default=[], metavar="KEY=VALUE", dest="method_option",
                    help="override a field of the method's config, e.g. free_distance=[0.03,0.06] "
                         "(scp: scp_wbc.methods.scp.SCPConfig; mdp: primitive.KEY=VALUE only, "
-                        "scp_wbc.methods.mdp.MDPConfig; repeatable)")
+                        "scp_wbc.methods.mdp.MDPConfig; acp: scp_wbc.methods.acp.ACPConfig; repeatable)")
 
 
 def _add_policy_options(p: argparse.ArgumentParser) -> None:

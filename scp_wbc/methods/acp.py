@@ -11,12 +11,31 @@ No surface model and no explicit force loop: contact force comes from the spring
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from scp_wbc.config import check_range
 from scp_wbc.methods.base import Intents, Method, MethodError, RobotState, Segment, interpolate_waypoints
 from scp_wbc.methods.dp import waypoints_after
+
+
+@dataclass
+class ACPConfig:
+    """ACP's execution settings (``--method-option KEY=VALUE``): the stiffness across the tool's
+    z axis ``tangential_stiffness`` (N/m, both axes), in rotation ``rotational_stiffness``
+    (N m/rad), and the longest virtual-target offset ``max_offset`` (m). The stiffness along the
+    tool's z is the policy's."""
+
+    tangential_stiffness: float = 1500.0
+    rotational_stiffness: float = 60.0
+    max_offset: float = 0.05
+
+    def validate(self, source: str) -> None:
+        check_range(source, "acp.tangential_stiffness", self.tangential_stiffness, 0.0, None)
+        check_range(source, "acp.rotational_stiffness", self.rotational_stiffness, 0.0, None)
+        check_range(source, "acp.max_offset", self.max_offset, 0.0, None)
 
 
 class ACPMethod(Method):

@@ -248,6 +248,28 @@ def test_scp_settings_come_from_the_task_file_and_method_options():
         method_config("dp", ["free_distance=[0.01,0.05]"], sponge)
 
 
+def test_acp_execution_settings_come_from_method_options():
+    """``--method-option`` reaches ACP's stiffness across the tool axis, in rotation and its
+    offset bound; the defaults are the method's own; a negative or unknown one is refused."""
+    from scp_wbc.config import ConfigError
+    from scp_wbc.eval.episode import TrialSetup, method_config, method_kwargs
+    from scp_wbc.methods.acp import ACPMethod
+    from scp_wbc.methods.registry import make_method
+
+    default = ACPMethod()
+    cfg = method_config("acp", [])
+    assert (cfg.tangential_stiffness, cfg.rotational_stiffness, cfg.max_offset) == (default.k_t, default.k_rot,
+                                                                                   default.max_offset)
+    cfg = method_config("acp", ["tangential_stiffness=800", "rotational_stiffness=20", "max_offset=0.03"])
+    m = make_method("acp", **method_kwargs(TrialSetup(task=None, robot=None, method_name="acp", method_config=cfg)))
+    assert (m.k_t, m.k_rot, m.max_offset) == (800.0, 20.0, 0.03)
+    for bad in ("tangential_stiffness=-1", "rotational_stiffness=-5", "max_offset=-0.1"):
+        with pytest.raises(ConfigError, match=bad.split("=")[0]):
+            method_config("acp", [bad])
+    with pytest.raises(ConfigError, match="unknown key"):
+        method_config("acp", ["tangential=800"])
+
+
 @pytest.mark.parametrize("option", ["free_distanc=[0.01,0.05]", "free_distance=wide", "novalue"])
 def test_bad_method_option_is_one_line_exit_2(option, tmp_path, capsys):
     out = tmp_path / "r"
