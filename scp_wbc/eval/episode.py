@@ -218,11 +218,11 @@ def method_kwargs(setup: TrialSetup) -> dict[str, Any]:
         kw["config"] = cfg if cfg is not None else method_config("scp", (), setup.task)
     if setup.method_name == "mdp" and setup.method_config is not None:
         kw["primitive"] = setup.method_config.primitive
-    if setup.method_name == "acp" and setup.method_config is not None:
+    if setup.method_name == "acp":
         c = setup.method_config
-        kw.update(tangential_stiffness=c.tangential_stiffness, rotational_stiffness=c.rotational_stiffness,
-                  max_offset=c.max_offset)
-    if setup.method_name == "acp" and setup.policy is not None:
+        if c is not None:
+            kw.update(tangential_stiffness=c.tangential_stiffness, rotational_stiffness=c.rotational_stiffness,
+                      max_offset=c.max_offset)
         acp = getattr(getattr(setup.policy, "cfg", None), "acp", None)
         if acp is not None:
             kw["stiffness_range"] = (float(acp.k_min), float(acp.k_max))

@@ -43,9 +43,9 @@ class ACPMethod(Method):
 
     name = "acp"
 
-    def __init__(self, dt: float = 1e-3, *, tangential_stiffness: float = 1500.0,
-                 rotational_stiffness: float = 60.0, default_stiffness: float = 1000.0,
-                 stiffness_range: tuple[float, float] = (1.0, 1e4), max_offset: float = 0.05) -> None:
+    def __init__(self, dt: float = 1e-3, *, tangential_stiffness: float = ACPConfig.tangential_stiffness,
+                 rotational_stiffness: float = ACPConfig.rotational_stiffness, default_stiffness: float = 1000.0,
+                 stiffness_range: tuple[float, float] = (1.0, 1e4), max_offset: float = ACPConfig.max_offset) -> None:
         super().__init__(dt)
         self.k_range = (float(stiffness_range[0]), float(stiffness_range[1]))
         self.max_offset = float(max_offset)
