@@ -114,7 +114,7 @@ def _spec(directory: str | Path) -> dict[str, Any]:
 
 #: Task file sections that do not define the trials: two task files that differ only in these
 #: (e.g. a controller setting) hold the same trials.
-TASK_EXECUTION_SECTIONS = ("controller", "scp", "description")
+TASK_EXECUTION_SECTIONS = ("controller", "scp", "acp", "description")
 
 
 def same_trials_task(task_a: str, task_b: str) -> bool:

@@ -183,8 +183,8 @@ def method_config(method: str, options: list[str] | tuple[str, ...], task: Any =
 
     ``scp``: the task's section (``scp:`` in the task file) or :class:`~scp_wbc.methods.scp.SCPConfig`
     (e.g. ``free_distance=[0.03,0.06]`` or ``primitive.max_speed=0.3``); ``mdp``:
-    :class:`~scp_wbc.methods.mdp.MDPConfig` (``primitive.KEY=VALUE`` only); ``acp``:
-    :class:`~scp_wbc.methods.acp.ACPConfig` (e.g. ``tangential_stiffness=800``).
+    :class:`~scp_wbc.methods.mdp.MDPConfig` (``primitive.KEY=VALUE`` only); ``acp``: the task's
+    section (``acp:``) or :class:`~scp_wbc.methods.acp.ACPConfig` (e.g. ``tangential_stiffness=800``).
 
     Raises:
         ConfigError: options for a method without a config, or an unknown key / bad value.
@@ -198,7 +198,9 @@ def method_config(method: str, options: list[str] | tuple[str, ...], task: Any =
     if method == "acp":
         from scp_wbc.methods.acp import ACPConfig
 
-        return apply_overrides(ACPConfig(), list(options), "--method-option") if options else ACPConfig()
+        base = getattr(task, "acp", None)
+        base = base if isinstance(base, ACPConfig) else ACPConfig()
+        return apply_overrides(base, list(options), "--method-option") if options else base
     if method != "scp":
         if options:
             raise ConfigError(f"--method-option: method {method!r} takes no options (only scp, mdp and acp do)")

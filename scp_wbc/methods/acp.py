@@ -23,10 +23,10 @@ from scp_wbc.methods.dp import waypoints_after
 
 @dataclass
 class ACPConfig:
-    """ACP's execution settings (``--method-option KEY=VALUE``): the stiffness across the tool's
-    z axis ``tangential_stiffness`` (N/m, both axes), in rotation ``rotational_stiffness``
-    (N m/rad), and the longest virtual-target offset ``max_offset`` (m). The stiffness along the
-    tool's z is the policy's."""
+    """ACP's execution settings (a task file's ``acp:`` section, ``--method-option KEY=VALUE`` on
+    top): the stiffness across the tool's z axis ``tangential_stiffness`` (N/m, both axes), in
+    rotation ``rotational_stiffness`` (N m/rad), and the longest virtual-target offset
+    ``max_offset`` (m). The stiffness along the tool's z is the policy's."""
 
     tangential_stiffness: float = 1500.0
     rotational_stiffness: float = 60.0

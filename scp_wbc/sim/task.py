@@ -109,9 +109,10 @@ class TaskConfig:
     """A task: surface, tool, contact targets, stains, controller, start and episode settings.
 
     ``stains`` is a :class:`scp_wbc.sim.stains.StainSpec`, ``controller`` a
-    :class:`scp_wbc.control.config.ControllerConfig` and ``scp`` the task's settings of the SCP
-    execution method, a :class:`scp_wbc.methods.scp.SCPConfig` (each a plain mapping where that
-    module is not available).
+    :class:`scp_wbc.control.config.ControllerConfig`, ``scp`` the task's settings of the SCP
+    execution method, a :class:`scp_wbc.methods.scp.SCPConfig`, and ``acp`` those of the ACP
+    baseline, a :class:`scp_wbc.methods.acp.ACPConfig` (each a plain mapping where that module is
+    not available).
     """
 
     name: str
@@ -124,6 +125,7 @@ class TaskConfig:
     episode: EpisodeSpec = field(default_factory=EpisodeSpec)
     cameras: CameraSpec = field(default_factory=CameraSpec)
     scp: Any = field(default_factory=dict)
+    acp: Any = field(default_factory=dict)
     description: str = ""
 
     source = ""  # file the task was read from (not a config field)
@@ -160,7 +162,7 @@ def task_from_dict(data: dict[str, Any], source: str = "", base_dir: Path | None
     data = dict(data)
     if "name" not in data and source:
         data["name"] = Path(source).stem
-    for key in ("stains", "controller", "scp"):
+    for key in ("stains", "controller", "scp", "acp"):
         if key in data and data[key] is not None and not isinstance(data[key], dict):
             raise TaskConfigError(f"{source}: key '{key}': expected a mapping, got {data[key]!r}")
     task = from_dict(TaskConfig, data, source)
@@ -170,6 +172,7 @@ def task_from_dict(data: dict[str, Any], source: str = "", base_dir: Path | None
     task.controller = _typed_section("scp_wbc.control.config", "ControllerConfig", task.controller,
                                      source, "controller")
     task.scp = _typed_section("scp_wbc.methods.scp", "SCPConfig", task.scp, source, "scp")
+    task.acp = _typed_section("scp_wbc.methods.acp", "ACPConfig", task.acp, source, "acp")
     if task.surface.type == "mesh":
         make_surface(task.surface, source)  # fail early on a missing or unreadable mesh file
     return task

@@ -270,6 +270,39 @@ def test_acp_execution_settings_come_from_method_options():
         method_config("acp", ["tangential=800"])
 
 
+def test_acp_settings_come_from_the_task_file_under_method_options(tmp_path):
+    """A task file's ``acp:`` section replaces ACPConfig's defaults; ``--method-option`` goes on top
+    of it; a bad key or value in the section fails when the task is read, naming the section."""
+    import yaml
+
+    from scp_wbc.config import ConfigError
+    from scp_wbc.eval.episode import TrialSetup, method_config, method_kwargs
+    from scp_wbc.methods.registry import make_method
+    from scp_wbc.paths import resolve_task_file
+    from scp_wbc.sim.task import load_task, task_from_dict
+
+    data = yaml.safe_load(resolve_task_file("whiteboard").read_text())
+    assert "acp" not in data
+    plain = task_from_dict(dict(data), "whiteboard.yaml")
+    assert method_config("acp", [], plain).tangential_stiffness == 1500.0
+    task = task_from_dict({**data, "acp": {"tangential_stiffness": 3000.0}}, "stiff.yaml")
+    cfg = method_config("acp", [], task)
+    assert (cfg.tangential_stiffness, cfg.rotational_stiffness, cfg.max_offset) == (3000.0, 60.0, 0.05)
+    m = make_method("acp", **method_kwargs(TrialSetup(task=task, robot=None, method_name="acp", method_config=cfg)))
+    assert m.k_t == 3000.0
+    cfg = method_config("acp", ["max_offset=0.02"], task)
+    assert (cfg.tangential_stiffness, cfg.max_offset) == (3000.0, 0.02)
+    assert method_config("acp", ["tangential_stiffness=800"], task).tangential_stiffness == 800.0
+    assert task.acp.tangential_stiffness == 3000.0 and task.acp.max_offset == 0.05  # left as it was
+    for section, match in (({"tangential": 3000.0}, "acp.tangential"), ({"max_offset": -0.01}, "acp.max_offset"),
+                           ("stiff", "'acp': expected a mapping")):
+        with pytest.raises(ConfigError, match=match):
+            task_from_dict({**data, "acp": section}, "bad.yaml")
+    path = tmp_path / "stiff.yaml"
+    path.write_text(yaml.safe_dump({**data, "acp": {"rotational_stiffness": 30.0}}))
+    assert method_config("acp", [], load_task(path)).rotational_stiffness == 30.0
+
+
 @pytest.mark.parametrize("option", ["free_distanc=[0.01,0.05]", "free_distance=wide", "novalue"])
 def test_bad_method_option_is_one_line_exit_2(option, tmp_path, capsys):
     out = tmp_path / "r"

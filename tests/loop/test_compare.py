@@ -76,7 +76,7 @@ def test_cli_json(tmp_path, capsys):
     assert out["gained"] == [[0, 0]] and out["lost"] == [] and out["p_value"] == 1.0
 
 
-def test_a_task_file_that_differs_only_in_the_controller_holds_the_same_trials(tmp_path):
+def test_a_task_file_that_differs_only_in_how_methods_execute_holds_the_same_trials(tmp_path):
     from scp_wbc.paths import resolve_task_file
 
     text = resolve_task_file("windscreen").read_text()
@@ -96,6 +96,10 @@ def test_a_task_file_that_differs_only_in_the_controller_holds_the_same_trials(t
     for d in ("c", "d"):  # another stain count; a task file that cannot be read
         with pytest.raises(CompareError, match="task"):
             compare_evaluations(tmp_path / "a", tmp_path / d)
+    stiff = tmp_path / "windscreen-acp.yaml"  # ACP's execution settings: the same trials
+    stiff.write_text(text + "acp: {tangential_stiffness: 3000.0}\n")
+    _write(tmp_path / "e", dict(SPEC, task=str(stiff)), [_rec(0, 0, False, 3)])
+    assert compare_evaluations(tmp_path / "a", tmp_path / "e").lost == [(0, 0)]
 
 
 def test_overlap_of_three_evaluations(tmp_path, capsys):
