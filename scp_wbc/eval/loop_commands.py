@@ -51,7 +51,8 @@ def _add_world_options(p: argparse.ArgumentParser) -> None:
 
 def _add_method_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method-option", action="append", default=[], metavar="KEY=VALUE", dest="method_option",
-                   help="override a field of the method's config, e.g. free_distance=[0.03,0.06] "
+                   help="override a field of the method's config (on top of the task file's scp: or acp: "
+                        "section), e.g. free_distance=[0.03,0.06] "
                         "(scp: scp_wbc.methods.scp.SCPConfig; mdp: primitive.KEY=VALUE only, "
                         "scp_wbc.methods.mdp.MDPConfig; acp: scp_wbc.methods.acp.ACPConfig; repeatable)")
 
@@ -333,7 +334,8 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     ``--method-option KEY=VALUE`` is applied on top of the evaluation's options: the same trial
     with one setting changed."""
     from scp_wbc.eval.episode import MissingCheckpointError
-    from scp_wbc.eval.loop_eval import TrialNotFoundError, trial_replay
+    from scp_wbc.eval.loop_eval import (RESOLVED_FILE, TrialNotFoundError, resolved_changes, resolved_controller,
+                                        resolved_method, trial_replay)
 
     if args.from_eval is None or args.trial is None:
         print("scp-wbc run: --from-eval DIR and --trial G K go together", file=sys.stderr)
@@ -350,6 +352,17 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
     spec = rp.spec
+    try:  # the task file named by the spec may have been edited since the evaluation ran
+        drift = resolved_changes(Path(args.from_eval) / RESOLVED_FILE,
+                                 {"controller": resolved_controller(spec.task, spec.effective_controller_options()),
+                                  "method": resolved_method(spec.task, spec.method, spec.effective_method_options())},
+                                 spec.method) or []
+    except ValueError as exc:
+        print(f"scp-wbc run: {exc}", file=sys.stderr)
+        return 2
+    if drift:
+        print(f"note: the task file and defaults now give another {' and '.join(drift)} configuration than "
+              f"{Path(args.from_eval) / RESOLVED_FILE} records; this re-run plays today's", flush=True)
     added = list(args.method_option)
     contact_frame = args.contact_frame or spec.contact_frame
     controller_options = spec.effective_controller_options() + list(args.controller_option)
@@ -367,7 +380,8 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     changed = (added + ([f"--contact-frame {contact_frame}"] if contact_frame != spec.contact_frame else [])
                + [f"--controller-option {o}" for o in args.controller_option]
                + ([f"--inference-steps {args.inference_steps}"] if steps != spec.inference_steps else [])
-               + ([f"--action-horizon {args.action_horizon}"] if horizon != spec.action_horizon else []))
+               + ([f"--action-horizon {args.action_horizon}"] if horizon != spec.action_horizon else [])
+               + [f"today's {d} configuration" for d in drift])
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
     print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
           f"episode seed {rp.seed}, latency {spec.latency}"

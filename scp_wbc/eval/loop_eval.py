@@ -236,19 +236,45 @@ def read_trials(path: Path) -> dict[tuple[int, int], dict[str, Any]]:
 RESOLVED_FILE = "resolved.json"
 
 
-def _check_resolved(path: Path, resolved: dict[str, Any]) -> None:
+def method_defaults(method: str) -> dict[str, Any] | None:
+    """The config (as a dict) ``method`` gets with no option and no task section; None for a method
+    without one. A record written before a method had a config (``"method": null``) ran with these."""
+    from scp_wbc.config import to_dict
+    from scp_wbc.eval.episode import method_config
+
+    cfg = method_config(method, [], None)
+    return None if cfg is None else json.loads(json.dumps(to_dict(cfg), default=float))
+
+
+def resolved_changes(path: Path, resolved: dict[str, Any], method: str) -> list[str] | None:
+    """The sections (``controller``, ``method``) of ``resolved`` that differ from the record in
+    ``path``; None where there is no record. A recorded ``method: null`` stands for
+    :func:`method_defaults` (the method took no config then).
+
+    Raises:
+        ValueError: the record is not valid JSON.
+    """
+    if not path.is_file():
+        return None
+    try:
+        before = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc}); it records what this evaluation ran with") from None
+    now = json.loads(json.dumps(resolved, default=float))  # as it reads back from disk
+    if before.get("method", 0) is None:
+        before = {**before, "method": method_defaults(method)}
+    return [k for k in now if before.get(k) != now[k]]
+
+
+def _check_resolved(path: Path, resolved: dict[str, Any], method: str) -> None:
     """Record ``resolved`` (the controller and method configs) in ``path``, or check it against the
     record an earlier run of the same evaluation left there. The spec names a task file; this record
-    holds what its ``controller:`` and ``scp:`` sections gave, so a task file edited between two runs
-    of one evaluation is an error rather than two configurations mixed in one ``trials.jsonl``.
-    A directory from before the record gets it now."""
+    holds what its ``controller:``, ``scp:`` and ``acp:`` sections gave, so a task file edited between
+    two runs of one evaluation is an error rather than two configurations mixed in one
+    ``trials.jsonl``. A directory from before the record gets it now."""
     now = json.loads(json.dumps(resolved, default=float))  # as it reads back from disk
-    if path.is_file():
-        try:
-            before = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON ({exc}); it records what this evaluation ran with") from None
-        changed = [k for k in now if before.get(k) != now[k]]
+    changed = resolved_changes(path, resolved, method)
+    if changed is not None:
         if changed:
             raise ValueError(f"{path.parent} ran with another {' and '.join(changed)} configuration than "
                              f"the task file and defaults give now (recorded in {path.name}; the task file "
@@ -310,7 +336,7 @@ def evaluate(spec: EvalSpec, out: str | Path, *, progress: bool = True,
                              f"{old.get('inference_steps') or 'of the checkpoint'}, action horizon "
                              f"{old.get('action_horizon') or 'of the runner'}); "
                              "use another --out")
-    _check_resolved(out / RESOLVED_FILE, {"controller": controller, "method": method_cfg})
+    _check_resolved(out / RESOLVED_FILE, {"controller": controller, "method": method_cfg}, spec.method)
     spec_path.write_text(json.dumps(spec_json, indent=1))
     lines_path = out / "trials.jsonl"
     done = _done_trials(lines_path, spec)

@@ -122,3 +122,48 @@ def test_a_task_file_edited_between_two_runs_of_an_evaluation_is_refused(tmp_pat
     (out / "resolved.json").write_text("{")
     with pytest.raises(ValueError, match="resolved.json: not valid JSON"):
         evaluate(more, out, progress=False)
+
+
+def test_a_record_from_before_a_method_had_a_config_stands_for_its_defaults(tmp_path):
+    """ACP took no config before ``ACPConfig``: its evaluations recorded ``"method": null`` and
+    ran with the defaults, so they resume; a task section that changes ACP is still a change."""
+    from scp_wbc.eval.loop_eval import method_defaults, resolved_changes, resolved_controller
+
+    path = tmp_path / "resolved.json"
+    assert resolved_changes(path, {"method": None}, "acp") is None  # no record
+    controller = resolved_controller("freeform", [])
+    path.write_text(json.dumps({"controller": controller, "method": None}))
+    assert method_defaults("acp") == {"tangential_stiffness": 1500.0, "rotational_stiffness": 60.0,
+                                      "max_offset": 0.05}
+    assert method_defaults("dp") is None
+    today = {"controller": controller, "method": resolved_method("freeform", "acp", [])}
+    assert resolved_changes(path, today, "acp") == []
+    stiff = {"controller": controller, "method": resolved_method("freeform", "acp", ["tangential_stiffness=3000"])}
+    assert resolved_changes(path, stiff, "acp") == ["method"]
+    assert resolved_changes(path, {"controller": controller, "method": None}, "dp") == []
+
+
+def test_run_from_eval_says_when_the_task_file_changed_since_the_evaluation(tmp_path, capsys):
+    """A re-run reads the task file the spec names as it is now: after an edit it says which
+    section differs from ``resolved.json`` and does not claim to repeat the evaluation's trial."""
+    from scp_wbc.cli import main
+
+    text = (Path(__file__).resolve().parents[2] / "tasks" / "whiteboard.yaml").read_text()
+    task = tmp_path / "whiteboard.yaml"
+    task.write_text(text)
+    ev = tmp_path / "ev"
+    assert main(["eval", "--task", str(task), "--method", "expert", "--closed-loop", "--groups", "1", "--trials",
+                 "1", "--time-budget", "0.3", "--latency", "0.05", "--out", str(ev), "--no-progress"]) == 0
+    capsys.readouterr()
+    again = ["run", "--from-eval", str(ev), "--trial", "0", "0", "--no-replay", "--out", str(tmp_path / "r")]
+    assert main(again) == 0
+    out = capsys.readouterr().out
+    assert "note:" not in out and "same outcome as the evaluation's record" in out
+    task.write_text(text.replace("posture: {weight: 0.001,", "posture: {weight: 0.002,"))
+    assert main(again) == 0
+    out = capsys.readouterr().out
+    assert "another controller configuration than" in out and "resolved.json" in out
+    assert "without today's controller configuration" in out and "same outcome" not in out
+    (ev / "resolved.json").write_text("{")
+    assert main(again) == 2
+    assert "not valid JSON" in capsys.readouterr().err
