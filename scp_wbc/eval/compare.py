@@ -1,7 +1,7 @@
 """Two evaluations of the same trials, trial by trial (``scp-wbc compare A B``).
 
 Two evaluation directories made with the same task (or task files that differ only in how the
-task is executed: its controller and SCP settings), robot, seed and time budget hold the same
+task is executed: its controller, SCP and ACP settings), robot, seed and time budget hold the same
 trials: trial K of group G has the same stain layout and episode seed in both. What differs is
 what was changed between them (the method, its options, the checkpoint, the controller code).
 At a fixed latency a trial the change did not touch repeats exactly, so the comparison tells the
@@ -134,6 +134,44 @@ def same_trials_task(task_a: str, task_b: str) -> bool:
     return all(da[k] == db[k] for k in da if k not in TASK_EXECUTION_SECTIONS)
 
 
+def _flat(d: Any, prefix: str) -> dict[str, Any]:
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}.{k}"))
+    return out
+
+
+def resolved_differences(a: str | Path, b: str | Path, method_a: str | None,
+                         method_b: str | None) -> dict[str, tuple[Any, Any]]:
+    """The controller and method settings (dotted keys, e.g. ``controller.force.kp`` or
+    ``method.tangential_stiffness``) in which the two directories' ``resolved.json`` differ: what
+    the task file and defaults gave each, which their specs alone do not show when a task file
+    was edited between them. Empty where either has no record; the method's settings only for
+    the same method (a record's ``"method": null`` is that method's defaults)."""
+    from scp_wbc.eval.loop_eval import RESOLVED_FILE, method_defaults
+
+    recs = []
+    for d, method in ((a, method_a), (b, method_b)):
+        path = Path(d) / RESOLVED_FILE
+        try:
+            rec = json.loads(path.read_text()) if path.is_file() else None
+        except json.JSONDecodeError as exc:
+            raise CompareError(f"{path}: not valid JSON ({exc})") from None
+        if rec is None:
+            return {}
+        if rec.get("method", 0) is None and method is not None:
+            rec = {**rec, "method": method_defaults(method)}
+        recs.append(rec)
+    sections = ["controller"] + (["method"] if method_a == method_b else [])
+    out: dict[str, tuple[Any, Any]] = {}
+    for sec in sections:
+        fa, fb = _flat(recs[0].get(sec), sec), _flat(recs[1].get(sec), sec)
+        out.update({k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)})
+    return out
+
+
 def _identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
     keys = (set(a) | set(b)) - set(TIMING_FIELDS) - set(PROVENANCE_FIELDS)
     return all(a.get(k) == b.get(k) for k in keys)
@@ -250,6 +288,7 @@ def compare_evaluations(a: str | Path, b: str | Path, budget: float | None = Non
     differences = {k: (spec_a.get(k), spec_b.get(k)) for k in sorted(set(spec_a) | set(spec_b))
                    if (k not in _trial_keys(budget) + ("groups", "trials", "workers") or k == "task")
                    and spec_a.get(k) != spec_b.get(k)}
+    differences.update(resolved_differences(a, b, spec_a.get("method"), spec_b.get("method")))
     ta, tb = load_trials(a), load_trials(b)
     keys = sorted(set(ta) & set(tb))
     modes_a, modes_b = (sorted({_numerics_label(t[k]) for k in keys}) for t in (ta, tb))

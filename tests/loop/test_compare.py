@@ -102,6 +102,27 @@ def test_a_task_file_that_differs_only_in_how_methods_execute_holds_the_same_tri
     assert compare_evaluations(tmp_path / "a", tmp_path / "e").lost == [(0, 0)]
 
 
+def test_compare_names_the_settings_the_task_files_gave_each_run(tmp_path):
+    """Two runs whose specs agree but whose task file was edited between them differ in what
+    ``resolved.json`` records: compare names those settings; a record's ``"method": null`` is the
+    method's defaults."""
+    from scp_wbc.eval.loop_eval import method_defaults
+
+    for d in ("a", "b"):
+        _write(tmp_path / d, SPEC, [_rec(0, 0, True)])
+    assert compare_evaluations(tmp_path / "a", tmp_path / "b").differences == {}  # no record: nothing to say
+    scp = method_defaults("scp")
+    (tmp_path / "a" / "resolved.json").write_text(json.dumps({"controller": {"force": {"kp": 0.3}}, "method": None}))
+    (tmp_path / "b" / "resolved.json").write_text(json.dumps({"controller": {"force": {"kp": 0.5}},
+                                                             "method": {**scp, "lift_time": 2.0}}))
+    c = compare_evaluations(tmp_path / "a", tmp_path / "b")
+    assert c.differences == {"controller.force.kp": (0.3, 0.5), "method.lift_time": (scp["lift_time"], 2.0)}
+    assert "controller.force.kp: 0.3 -> 0.5" in format_comparison(c, "a", "b")
+    (tmp_path / "b" / "resolved.json").write_text("{")
+    with pytest.raises(CompareError, match="resolved.json: not valid JSON"):
+        compare_evaluations(tmp_path / "a", tmp_path / "b")
+
+
 def test_overlap_of_three_evaluations(tmp_path, capsys):
     # successes on (0,0) (0,1) (1,0) (1,1); (1,2) is missing in c, so it is not common
     runs = {"a": [True, True, False, False, True], "b": [True, False, True, False, True],
