@@ -63,3 +63,7 @@ cameras: {size: [96, 96], names: [wrist, front, side], framing: 0.75}
 # than 2 N there: then it is a lift between stains (off the surface above 0.8-2 cm). The tool
 # stays off at most 4 s (the demonstrations' lifts last up to 3.6 s), then SCP puts it back on.
 scp: {free_distance: [0.03, 0.06], lift_force: 2.0, lift_time: 4.0}
+# ACP execution (scp_wbc.methods.acp.ACPConfig): on this curved surface twice the stiffness across
+# the tool's axis cleans more (60 trials: 22 against 12 at the default 1500 N/m; results/README.md
+# section 48); on the windscreen it cleans fewer, so there the default stays.
+acp: {tangential_stiffness: 3000.0}

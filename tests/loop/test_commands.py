@@ -301,6 +301,9 @@ def test_acp_settings_come_from_the_task_file_under_method_options(tmp_path):
     path = tmp_path / "stiff.yaml"
     path.write_text(yaml.safe_dump({**data, "acp": {"rotational_stiffness": 30.0}}))
     assert method_config("acp", [], load_task(path)).rotational_stiffness == 30.0
+    # the free-form surface stiffens ACP across the tool's axis; the other two tasks keep the default
+    assert [method_config("acp", [], load_task(t)).tangential_stiffness
+            for t in ("whiteboard", "freeform", "windscreen")] == [1500.0, 3000.0, 1500.0]
 
 
 @pytest.mark.parametrize("option", ["free_distanc=[0.01,0.05]", "free_distance=wide", "novalue"])
