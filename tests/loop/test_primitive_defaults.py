@@ -131,16 +131,21 @@ def test_a_record_from_before_a_method_had_a_config_stands_for_its_defaults(tmp_
 
     path = tmp_path / "resolved.json"
     assert resolved_changes(path, {"method": None}, "acp") is None  # no record
-    controller = resolved_controller("freeform", [])
+    controller = resolved_controller("windscreen", [])
     path.write_text(json.dumps({"controller": controller, "method": None}))
     assert method_defaults("acp") == {"tangential_stiffness": 1500.0, "rotational_stiffness": 60.0,
                                       "max_offset": 0.05}
     assert method_defaults("dp") is None
-    today = {"controller": controller, "method": resolved_method("freeform", "acp", [])}
+    today = {"controller": controller, "method": resolved_method("windscreen", "acp", [])}
     assert resolved_changes(path, today, "acp") == []
-    stiff = {"controller": controller, "method": resolved_method("freeform", "acp", ["tangential_stiffness=3000"])}
+    stiff = {"controller": controller, "method": resolved_method("windscreen", "acp", ["tangential_stiffness=3000"])}
     assert resolved_changes(path, stiff, "acp") == ["method"]
     assert resolved_changes(path, {"controller": controller, "method": None}, "dp") == []
+    # the free-form task file's acp: section is such a change for a record made before it
+    free = {"controller": resolved_controller("freeform", []), "method": resolved_method("freeform", "acp", [])}
+    assert free["method"]["tangential_stiffness"] == 3000.0
+    path.write_text(json.dumps({"controller": free["controller"], "method": None}))
+    assert resolved_changes(path, free, "acp") == ["method"]
 
 
 def test_run_from_eval_says_when_the_task_file_changed_since_the_evaluation(tmp_path, capsys):
