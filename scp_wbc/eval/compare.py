@@ -150,19 +150,16 @@ def resolved_differences(a: str | Path, b: str | Path, method_a: str | None,
     the task file and defaults gave each, which their specs alone do not show when a task file
     was edited between them. Empty where either has no record; the method's settings only for
     the same method (a record's ``"method": null`` is that method's defaults)."""
-    from scp_wbc.eval.loop_eval import RESOLVED_FILE, method_defaults
+    from scp_wbc.eval.loop_eval import RESOLVED_FILE, read_resolved
 
     recs = []
     for d, method in ((a, method_a), (b, method_b)):
-        path = Path(d) / RESOLVED_FILE
         try:
-            rec = json.loads(path.read_text()) if path.is_file() else None
-        except json.JSONDecodeError as exc:
-            raise CompareError(f"{path}: not valid JSON ({exc})") from None
+            rec = read_resolved(Path(d) / RESOLVED_FILE, method)
+        except ValueError as exc:
+            raise CompareError(str(exc)) from None
         if rec is None:
             return {}
-        if rec.get("method", 0) is None and method is not None:
-            rec = {**rec, "method": method_defaults(method)}
         recs.append(rec)
     sections = ["controller"] + (["method"] if method_a == method_b else [])
     out: dict[str, tuple[Any, Any]] = {}

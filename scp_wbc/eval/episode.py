@@ -196,19 +196,15 @@ def method_config(method: str, options: list[str] | tuple[str, ...], task: Any =
 
         return apply_overrides(MDPConfig(), list(options), "--method-option") if options else MDPConfig()
     if method == "acp":
-        from scp_wbc.methods.acp import ACPConfig
-
-        base = getattr(task, "acp", None)
-        base = base if isinstance(base, ACPConfig) else ACPConfig()
-        return apply_overrides(base, list(options), "--method-option") if options else base
-    if method != "scp":
+        from scp_wbc.methods.acp import ACPConfig as cls
+    elif method == "scp":
+        from scp_wbc.methods.scp import SCPConfig as cls
+    else:
         if options:
             raise ConfigError(f"--method-option: method {method!r} takes no options (only scp, mdp and acp do)")
         return None
-    from scp_wbc.methods.scp import SCPConfig
-
-    base = getattr(task, "scp", None)
-    base = base if isinstance(base, SCPConfig) else SCPConfig()
+    base = getattr(task, method, None)  # the task file's section of that name
+    base = base if isinstance(base, cls) else cls()
     return apply_overrides(base, list(options), "--method-option") if options else base
 
 

@@ -246,10 +246,9 @@ def method_defaults(method: str) -> dict[str, Any] | None:
     return None if cfg is None else json.loads(json.dumps(to_dict(cfg), default=float))
 
 
-def resolved_changes(path: Path, resolved: dict[str, Any], method: str) -> list[str] | None:
-    """The sections (``controller``, ``method``) of ``resolved`` that differ from the record in
-    ``path``; None where there is no record. A recorded ``method: null`` stands for
-    :func:`method_defaults` (the method took no config then).
+def read_resolved(path: Path, method: str | None) -> dict[str, Any] | None:
+    """The record of ``path`` (a ``resolved.json``), None where there is none; a recorded
+    ``method: null`` reads as :func:`method_defaults` of ``method`` (it took no config then).
 
     Raises:
         ValueError: the record is not valid JSON.
@@ -257,12 +256,25 @@ def resolved_changes(path: Path, resolved: dict[str, Any], method: str) -> list[
     if not path.is_file():
         return None
     try:
-        before = json.loads(path.read_text())
+        rec = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc}); it records what this evaluation ran with") from None
+    if rec.get("method", 0) is None and method is not None:
+        rec = {**rec, "method": method_defaults(method)}
+    return rec
+
+
+def resolved_changes(path: Path, resolved: dict[str, Any], method: str) -> list[str] | None:
+    """The sections (``controller``, ``method``) of ``resolved`` that differ from the record in
+    ``path`` (:func:`read_resolved`); None where there is no record.
+
+    Raises:
+        ValueError: the record is not valid JSON.
+    """
+    before = read_resolved(path, method)
+    if before is None:
+        return None
     now = json.loads(json.dumps(resolved, default=float))  # as it reads back from disk
-    if before.get("method", 0) is None:
-        before = {**before, "method": method_defaults(method)}
     return [k for k in now if before.get(k) != now[k]]
 
 
