@@ -196,6 +196,18 @@ def int_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
 
 
+def flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    """The leaves of nested mappings ``data`` by dotted key (``{"force": {"kp": 1}}`` ->
+    ``{"force.kp": 1}``), each key after ``prefix.`` where ``prefix`` is given; a non-mapping is one
+    leaf under ``prefix``."""
+    if not isinstance(data, dict):
+        return {prefix: data}
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
 def apply_overrides(obj: T, overrides: list[str], source: str = "--override") -> T:
     """A copy of dataclass ``obj`` with ``key.path=value`` overrides applied (values parsed as YAML).
 

@@ -134,15 +134,6 @@ def same_trials_task(task_a: str, task_b: str) -> bool:
     return all(da[k] == db[k] for k in da if k not in TASK_EXECUTION_SECTIONS)
 
 
-def _flat(d: Any, prefix: str) -> dict[str, Any]:
-    if not isinstance(d, dict):
-        return {prefix: d}
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        out.update(_flat(v, f"{prefix}.{k}"))
-    return out
-
-
 def resolved_differences(a: str | Path, b: str | Path, method_a: str | None,
                          method_b: str | None) -> dict[str, tuple[Any, Any]]:
     """The controller and method settings (dotted keys, e.g. ``controller.force.kp`` or
@@ -150,6 +141,7 @@ def resolved_differences(a: str | Path, b: str | Path, method_a: str | None,
     the task file and defaults gave each, which their specs alone do not show when a task file
     was edited between them. Empty where either has no record; the method's settings only for
     the same method (a record's ``"method": null`` is that method's defaults)."""
+    from scp_wbc.config import flatten
     from scp_wbc.eval.loop_eval import RESOLVED_FILE, read_resolved
 
     recs = []
@@ -164,7 +156,7 @@ def resolved_differences(a: str | Path, b: str | Path, method_a: str | None,
     sections = ["controller"] + (["method"] if method_a == method_b else [])
     out: dict[str, tuple[Any, Any]] = {}
     for sec in sections:
-        fa, fb = _flat(recs[0].get(sec), sec), _flat(recs[1].get(sec), sec)
+        fa, fb = flatten(recs[0].get(sec), sec), flatten(recs[1].get(sec), sec)
         out.update({k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)})
     return out
 

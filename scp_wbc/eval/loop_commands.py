@@ -124,6 +124,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "replace theirs)")
     p.add_argument("--trial", type=int, nargs=2, default=None, metavar=("G", "K"),
                    help="with --from-eval: group G, trial K (the stain layout and episode seed of that trial)")
+    p.add_argument("--current-config", action="store_true",
+                   help="with --from-eval: play the controller and method configuration the task file and "
+                        "defaults give now (default: restore the one DIR/resolved.json records, setting by setting)")
     _add_method_options(p)
     _add_policy_options(p)
     _add_world_options(p)
@@ -305,7 +308,7 @@ def _f(v: Any) -> str:
 def _run(args: argparse.Namespace) -> int:
     from scp_wbc.eval.episode import MissingCheckpointError
 
-    if args.from_eval is not None or args.trial is not None:
+    if args.from_eval is not None or args.trial is not None or args.current_config:
         return _rerun_trial(args)
     out = _run_dir(args.out, f"{Path(args.task).stem}-{Path(args.robot).stem}-{args.method}")
     try:
@@ -330,15 +333,17 @@ _SPEC_FIXED = {"task": "whiteboard", "robot": "iiwa14", "ee_frame": None, "metho
 
 def _rerun_trial(args: argparse.Namespace) -> int:
     """``run --from-eval DIR --trial G K``: play trial K of group G of an evaluation again, with its
-    layout and seed, and say whether the outcome matches the evaluation's record of it.
+    layout, seed and recorded configuration (``resolved.json``; ``--current-config``: today's), and say
+    whether the outcome matches the evaluation's record of it.
     ``--method-option KEY=VALUE`` is applied on top of the evaluation's options: the same trial
     with one setting changed."""
     from scp_wbc.eval.episode import MissingCheckpointError
-    from scp_wbc.eval.loop_eval import (RESOLVED_FILE, TrialNotFoundError, resolved_changes, resolved_controller,
-                                        resolved_method, trial_replay)
+    from scp_wbc.eval.loop_eval import (RESOLVED_FILE, TrialNotFoundError, recorded_options, resolved_changes,
+                                        resolved_controller, resolved_method, trial_replay)
 
     if args.from_eval is None or args.trial is None:
-        print("scp-wbc run: --from-eval DIR and --trial G K go together", file=sys.stderr)
+        print("scp-wbc run: --from-eval DIR and --trial G K go together (and --current-config with them)",
+              file=sys.stderr)
         return 2
     given = [k for k, v in _SPEC_FIXED.items() if getattr(args, k) != v]
     if given:
@@ -352,20 +357,32 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
     spec = rp.spec
+    record = Path(args.from_eval) / RESOLVED_FILE
+    spec_controller, spec_method = spec.effective_controller_options(), spec.effective_method_options()
     try:  # the task file named by the spec may have been edited since the evaluation ran
-        drift = resolved_changes(Path(args.from_eval) / RESOLVED_FILE,
-                                 {"controller": resolved_controller(spec.task, spec.effective_controller_options()),
-                                  "method": resolved_method(spec.task, spec.method, spec.effective_method_options())},
+        drift = resolved_changes(record, {"controller": resolved_controller(spec.task, spec_controller),
+                                          "method": resolved_method(spec.task, spec.method, spec_method)},
                                  spec.method) or []
+        back = (recorded_options(record, spec.task, spec.method, spec_controller, spec_method)
+                if drift and not args.current_config else None)
     except ValueError as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
+    todays = [f"today's {d} configuration" for d in drift]
+    back_controller, back_method = (back.controller_options, back.method_options) if back else ([], [])
     if drift:
-        print(f"note: the task file and defaults now give another {' and '.join(drift)} configuration than "
-              f"{Path(args.from_eval) / RESOLVED_FILE} records; this re-run plays today's", flush=True)
+        said = (f"note: the task file and defaults now give another {' and '.join(drift)} configuration than "
+                f"{record} records")
+        if back is None:
+            print(f"{said}; this re-run plays today's (--current-config)", flush=True)
+        else:
+            todays = [f"today's {key}" for key in back.unrestored]
+            opts = [f"--controller-option {o}" for o in back_controller] + [f"--method-option {o}" for o in back_method]
+            kept = f"; left at today's value: {', '.join(back.unrestored)}" if back.unrestored else ""
+            print(f"{said}; this re-run restores the recorded settings ({' '.join(opts) or 'none'}){kept}", flush=True)
     added = list(args.method_option)
     contact_frame = args.contact_frame or spec.contact_frame
-    controller_options = spec.effective_controller_options() + list(args.controller_option)
+    controller_options = spec_controller + back_controller + list(args.controller_option)
     steps = spec.inference_steps if args.inference_steps is None else args.inference_steps
     horizon = spec.action_horizon if args.action_horizon is None else args.action_horizon
     if spec.method in LEARNED and (steps is not None or horizon is not None):
@@ -381,7 +398,7 @@ def _rerun_trial(args: argparse.Namespace) -> int:
                + [f"--controller-option {o}" for o in args.controller_option]
                + ([f"--inference-steps {args.inference_steps}"] if steps != spec.inference_steps else [])
                + ([f"--action-horizon {args.action_horizon}"] if horizon != spec.action_horizon else [])
-               + [f"today's {d} configuration" for d in drift])
+               + todays)
     out = _run_dir(args.out, f"{Path(spec.task).stem}-{Path(spec.robot).stem}-{spec.method}-g{g}t{k}")
     print(f"re-running group {g} trial {k} of {args.from_eval} ({spec.method} on {Path(spec.task).stem}, "
           f"episode seed {rp.seed}, latency {spec.latency}"
@@ -390,7 +407,7 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         rec, m, res = _play(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
                             seed=rp.seed, time_budget=spec.time_budget, latency=spec.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=spec.ee_frame,
-                            disturbances=dict(spec.disturbances), method_options=spec.effective_method_options() + added,
+                            disturbances=dict(spec.disturbances), method_options=spec_method + back_method + added,
                             layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)},
                             contact_frame=contact_frame, controller_options=controller_options,
                             inference_steps=steps, action_horizon=horizon)

@@ -278,6 +278,63 @@ def resolved_changes(path: Path, resolved: dict[str, Any], method: str) -> list[
     return [k for k in now if before.get(k) != now[k]]
 
 
+@dataclass(frozen=True)
+class RecordedOptions:
+    """The options that give back, under today's task file and defaults, the configuration an
+    evaluation recorded in its ``resolved.json``: ``key=value`` items (values as JSON) to go after
+    the spec's own controller and method options."""
+
+    controller_options: list[str]
+    method_options: list[str]
+    #: Dotted keys (``controller.KEY``, ``method.KEY``) left at today's value: a setting the record
+    #: or today's config lacks, or a recorded value today's config refuses.
+    unrestored: list[str]
+
+
+def recorded_options(path: Path, task: str, method: str, controller_options: list[str],
+                     method_options: list[str]) -> RecordedOptions | None:
+    """What turns the configuration ``task`` and these options give today back into the record in
+    ``path`` (:func:`read_resolved`), setting by setting; None where there is no record.
+
+    Raises:
+        ValueError: the record is not valid JSON.
+    """
+    from scp_wbc.config import ConfigError, flatten
+
+    rec = read_resolved(path, method)
+    if rec is None:
+        return None
+
+    def resolve(section: str, options: list[str]) -> dict[str, Any]:
+        cfg = (resolved_controller(task, options) if section == "controller"
+               else resolved_method(task, method, options))
+        return flatten(json.loads(json.dumps(cfg, default=float)), section)
+
+    base = {"controller": list(controller_options), "method": list(method_options)}
+    restore: dict[str, list[str]] = {"controller": [], "method": []}
+    unrestored: list[str] = []
+    missing = object()
+    for section in ("controller", "method"):
+        old, new = flatten(rec.get(section), section), resolve(section, base[section])
+        for key in sorted(set(old) | set(new)):
+            if old.get(key, missing) == new.get(key, missing):
+                continue
+            if key not in old or key not in new:
+                unrestored.append(key)
+                continue
+            option = f"{key[len(section) + 1:]}={json.dumps(old[key])}"
+            try:
+                again = resolve(section, base[section] + restore[section] + [option])
+            except ConfigError:
+                unrestored.append(key)
+                continue
+            if again.get(key, missing) != old[key]:
+                unrestored.append(key)
+                continue
+            restore[section].append(option)
+    return RecordedOptions(restore["controller"], restore["method"], unrestored)
+
+
 def _check_resolved(path: Path, resolved: dict[str, Any], method: str) -> None:
     """Record ``resolved`` (the controller and method configs) in ``path``, or check it against the
     record an earlier run of the same evaluation left there. The spec names a task file; this record

@@ -268,6 +268,24 @@ def method_key(r: dict[str, Any], with_checkpoint: bool = False) -> str:
     return " ".join([str(r.get("method", "?")), *map(str, opts)])
 
 
+def setting_labels(entries: list[tuple[Path, str | None]]) -> list[list[str]] | None:
+    """For evaluations (directory, method) that share one column, the settings of their
+    ``resolved.json`` (what the task file and defaults gave) in which they differ, as ``KEY=VALUE``
+    with the ``controller.`` / ``method.`` prefix left off (``tangential_stiffness=3000.0``): one
+    list per entry, in order. None where one of them has no record."""
+    from scp_wbc.config import flatten
+    from scp_wbc.eval.loop_eval import RESOLVED_FILE, read_resolved
+
+    flats = []
+    for d, method in entries:
+        rec = read_resolved(Path(d) / RESOLVED_FILE, method)
+        if rec is None:
+            return None
+        flats.append({**flatten(rec.get("controller"), "controller"), **flatten(rec.get("method"), "method")})
+    keys = sorted(k for k in set().union(*flats) if len({json.dumps(f.get(k)) for f in flats}) > 1)
+    return [[f"{k.partition('.')[2]}={f.get(k)}" for k in keys] for f in flats]
+
+
 def _task_key(r: dict[str, Any]) -> str:
     """A record's task row: the task, a robot other than the iiwa14, and its disturbances."""
     key = r.get("task", "?") if r.get("robot", "iiwa14") == "iiwa14" else f"{r.get('task')} ({r.get('robot')})"
@@ -470,12 +488,20 @@ def write_report(dirs: list[Path], out: Path) -> list[Path]:
     checkpoints: dict[tuple[str, str], set[str]] = defaultdict(set)
     for _, r in found:
         checkpoints[(_task_key(r), method_key(r))].add(str((r.get("config") or {}).get("checkpoint")))
+    # and the settings its task file gave where one column would hold several evaluations
+    columns: dict[tuple[str, str], list[tuple[Path, dict[str, Any]]]] = defaultdict(list)
     for d, r in found:
         key = _task_key(r)
-        m = method_key(r, with_checkpoint=len(checkpoints[(key, method_key(r))]) > 1)
-        if m in by_task[key]:
-            raise ValueError(f"{key}, {_label(m)}: two evaluations ({by_task[key][m][0]} and {d}); give one of them")
-        by_task[key][m] = (d, r)
+        columns[(key, method_key(r, with_checkpoint=len(checkpoints[(key, method_key(r))]) > 1))].append((d, r))
+    for (key, m), entries in columns.items():
+        extra = setting_labels([(d, r.get("method")) for d, r in entries]) if len(entries) > 1 else None
+        for (d, r), more in zip(entries, extra or [[]] * len(entries)):
+            col = " ".join([m, *more])
+            if col in by_task[key]:
+                why = "with the same settings" if extra else "not told apart (one has no resolved.json)"
+                raise ValueError(f"{key}, {_label(col)}: two evaluations ({by_task[key][col][0]} and {d}) {why}; "
+                                 "give one of them")
+            by_task[key][col] = (d, r)
     tasks = sorted(by_task, key=lambda t: (TASK_ORDER.index(t.split(" ")[0]) if t.split(" ")[0] in TASK_ORDER
                                            else 99, t))
     written: list[Path] = []

@@ -148,9 +148,10 @@ def test_a_record_from_before_a_method_had_a_config_stands_for_its_defaults(tmp_
     assert resolved_changes(path, free, "acp") == ["method"]
 
 
-def test_run_from_eval_says_when_the_task_file_changed_since_the_evaluation(tmp_path, capsys):
-    """A re-run reads the task file the spec names as it is now: after an edit it says which
-    section differs from ``resolved.json`` and does not claim to repeat the evaluation's trial."""
+def test_run_from_eval_restores_the_recorded_settings_after_a_task_file_edit(tmp_path, capsys):
+    """A re-run after the task file was edited says which section differs from ``resolved.json``,
+    restores the recorded setting and repeats the trial; ``--current-config`` plays today's and does
+    not claim a repeat."""
     from scp_wbc.cli import main
 
     text = (Path(__file__).resolve().parents[2] / "tasks" / "whiteboard.yaml").read_text()
@@ -168,7 +169,38 @@ def test_run_from_eval_says_when_the_task_file_changed_since_the_evaluation(tmp_
     assert main(again) == 0
     out = capsys.readouterr().out
     assert "another controller configuration than" in out and "resolved.json" in out
+    assert "restores the recorded settings (--controller-option posture.weight=0.001)" in out
+    assert "left at today's value" not in out and "same outcome as the evaluation's record" in out
+    assert main(again + ["--current-config"]) == 0
+    out = capsys.readouterr().out
+    assert "plays today's (--current-config)" in out
     assert "without today's controller configuration" in out and "same outcome" not in out
+    assert main(["run", "--current-config", "--no-replay"]) == 2
+    assert "go together" in capsys.readouterr().err
     (ev / "resolved.json").write_text("{")
     assert main(again) == 2
     assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_recorded_options_name_what_cannot_be_restored(tmp_path):
+    """Each recorded setting that differs comes back as an option; one today's config lacks, or a
+    recorded value it refuses, is named and left at today's value."""
+    from scp_wbc.eval.loop_eval import recorded_options, resolved_controller, resolved_method
+
+    task = "whiteboard"
+    now = {"controller": resolved_controller(task, []), "method": resolved_method(task, "scp", [])}
+    rec = json.loads(json.dumps(now, default=float))
+    rec["controller"]["posture"]["weight"] = 0.004
+    rec["controller"]["gone_setting"] = 1.0
+    rec["controller"]["force"]["kp"] = -1.0
+    key = next(k for k, v in rec["method"].items() if isinstance(v, float))
+    rec["method"][key] = 2.0 * (rec["method"][key] or 1.0)
+    path = tmp_path / "resolved.json"
+    path.write_text(json.dumps(rec))
+    back = recorded_options(path, task, "scp", [], [])
+    assert back.controller_options == ["posture.weight=0.004"]
+    assert back.method_options == [f"{key}={json.dumps(rec['method'][key])}"]
+    assert back.unrestored == ["controller.force.kp", "controller.gone_setting"]
+    assert recorded_options(tmp_path / "none.json", task, "scp", [], []) is None
+    same = recorded_options(path, task, "scp", ["posture.weight=0.004"], [f"{key}={rec['method'][key]}"])
+    assert same.controller_options == [] and same.method_options == []

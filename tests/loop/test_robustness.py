@@ -169,3 +169,38 @@ def test_report_gives_a_method_run_with_options_its_own_column(tmp_path, capsys)
     capsys.readouterr()
     assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r2")]) == 2
     assert "two evaluations" in capsys.readouterr().err
+
+
+def test_report_labels_columns_by_the_settings_their_task_files_gave(tmp_path, capsys):
+    """Two evaluations of one method with the same options share a column only when their
+    ``resolved.json`` agree; where they differ the column names the differing setting."""
+    from scp_wbc.eval.loop_eval import resolved_controller, resolved_method
+
+    controller = json.loads(json.dumps(resolved_controller("freeform", []), default=float))
+    method = json.loads(json.dumps(resolved_method("freeform", "acp", []), default=float))
+    assert method["tangential_stiffness"] == 3000.0  # the free-form task file's
+
+    def write(name, success, resolved):
+        d = tmp_path / "e" / name
+        d.mkdir(parents=True)
+        (d / "results.json").write_text(json.dumps([{
+            "task": "freeform", "robot": "iiwa14", "method": "acp", "success_mean": success, "success_std": 0.0,
+            "trials": 2, "config": {"method_options": [], "disturbances": {},
+                                    "checkpoint": "checkpoints/freeform-iiwa14.pt"}}]))
+        if resolved is not None:
+            (d / "resolved.json").write_text(json.dumps(resolved))
+
+    write("now", 0.5, {"controller": controller, "method": method})
+    write("old", 0.25, {"controller": controller, "method": None})  # before ACP had a config: its defaults
+    assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r")]) == 0
+    table = (tmp_path / "r" / "table_freeform.md").read_text().splitlines()
+    assert table[2] == "| | ACP tangential_stiffness=1500.0 | ACP tangential_stiffness=3000.0 |"
+    assert table[4].startswith("| Succ $\\uparrow$ | 0.25 $\\pm$ 0.00 | 0.50 $\\pm$ 0.00 |")
+    # the same settings twice, or one evaluation without a record, is refused
+    write("again", 0.0, {"controller": controller, "method": method})
+    capsys.readouterr()
+    assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r2")]) == 2
+    assert "with the same settings" in capsys.readouterr().err
+    (tmp_path / "e" / "again" / "resolved.json").unlink()
+    assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "r3")]) == 2
+    assert "not told apart (one has no resolved.json)" in capsys.readouterr().err
