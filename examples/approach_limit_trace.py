@@ -19,9 +19,9 @@ import argparse
 import numpy as np
 
 from scp_wbc.control.controller import WholeBodyController
-from scp_wbc.eval.episode import load_setup, run_trial
-from scp_wbc.eval.loop_eval import trial_replay
-from scp_wbc.eval.runner import Disturbances, LoopConfig
+from scp_wbc.eval.episode import run_trial
+from scp_wbc.eval.loop_eval import spec_setup, trial_replay
+from scp_wbc.eval.runner import Disturbances
 
 
 def main() -> None:
@@ -32,10 +32,11 @@ def main() -> None:
     ap.add_argument("--contact-force", default=None, help="N, or 'none'; default: the task file's")
     ap.add_argument("--window", type=float, nargs=2, default=None, metavar=("T0", "T1"))
     args = ap.parse_args()
-    rp = trial_replay(args.eval_dir, args.group, args.trial)
+    rp = trial_replay(args.eval_dir, args.group, args.trial, restore=True)
     spec = rp.spec
-    setup = load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
-                       ee_frame=spec.ee_frame, method_options=list(spec.method_options))
+    setup = spec_setup(spec)
+    if rp.unrestored:
+        print(f"note: left at today's value (the task file changed since the evaluation): {', '.join(rp.unrestored)}")
     al = setup.task.controller.approach_limit
     if args.contact_force is not None:
         al.contact_force = None if args.contact_force.lower() == "none" else float(args.contact_force)
@@ -55,7 +56,7 @@ def main() -> None:
 
     WholeBodyController._approach_solve, WholeBodyController.update = recording_solve, counting_update
     try:
-        loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
+        loop = spec.loop_config()
         log, _ = run_trial(setup, seed=rp.seed, layout=rp.layout, loop=loop,
                            disturbances=Disturbances(**dict(spec.disturbances)))
     finally:

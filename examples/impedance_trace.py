@@ -24,9 +24,9 @@ import argparse
 import numpy as np
 
 from scp_wbc.control.controller import WholeBodyController
-from scp_wbc.eval.episode import load_setup, run_trial
-from scp_wbc.eval.loop_eval import trial_replay
-from scp_wbc.eval.runner import Disturbances, LoopConfig
+from scp_wbc.eval.episode import run_trial
+from scp_wbc.eval.loop_eval import spec_setup, trial_replay
+from scp_wbc.eval.runner import Disturbances
 
 COLUMNS = ("k", "target_mm", "tool_mm_s", "ref_mm_s", "spring_z_N", "spring_xy_N", "damping_N", "law_N", "mass_kg")
 
@@ -38,10 +38,11 @@ def main() -> None:
     ap.add_argument("trial", type=int)
     ap.add_argument("--at", type=float, default=None, metavar="T", help="episode time to report, s")
     args = ap.parse_args()
-    rp = trial_replay(args.eval_dir, args.group, args.trial)
+    rp = trial_replay(args.eval_dir, args.group, args.trial, restore=True)
     spec = rp.spec
-    setup = load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
-                       ee_frame=spec.ee_frame, method_options=list(spec.method_options))
+    setup = spec_setup(spec)
+    if rp.unrestored:
+        print(f"note: left at today's value (the task file changed since the evaluation): {', '.join(rp.unrestored)}")
 
     ticks: list[np.ndarray] = []  # per tick: k, target along z (m), p, v, ref v, spring z / xy, damping (world N)
     update = WholeBodyController.update
@@ -63,7 +64,7 @@ def main() -> None:
 
     WholeBodyController.update = watched
     try:
-        loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
+        loop = spec.loop_config()
         log, result = run_trial(setup, seed=rp.seed, layout=rp.layout, loop=loop,
                                 disturbances=Disturbances(**dict(spec.disturbances)))
     finally:

@@ -52,20 +52,21 @@ def near_limits(eval_dir: str, distance: float) -> None:
 def replay(eval_dir: str, group: int, trial: int, external_torque: bool | None,
            velocity_external_torque: bool | None = None) -> None:
     """Play one trial again and report its outcome and joint-limit clearance."""
-    from scp_wbc.eval.episode import load_setup, run_trial
-    from scp_wbc.eval.loop_eval import trial_replay
-    from scp_wbc.eval.runner import Disturbances, LoopConfig
+    from scp_wbc.eval.episode import run_trial
+    from scp_wbc.eval.loop_eval import spec_setup, trial_replay
+    from scp_wbc.eval.runner import Disturbances
 
-    rp = trial_replay(eval_dir, group, trial)
+    rp = trial_replay(eval_dir, group, trial, restore=True)
     spec = rp.spec
-    setup = load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
-                       ee_frame=spec.ee_frame, method_options=list(spec.method_options))
+    setup = spec_setup(spec)
+    if rp.unrestored:
+        print(f"note: left at today's value (the task file changed since the evaluation): {', '.join(rp.unrestored)}")
     limits = setup.task.controller.limits
     if external_torque is not None:
         limits.external_torque = external_torque
     if velocity_external_torque is not None:
         limits.velocity_external_torque = velocity_external_torque
-    loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency)
+    loop = spec.loop_config()
     log, _ = run_trial(setup, seed=rp.seed, layout=rp.layout, loop=loop,
                        disturbances=Disturbances(**dict(spec.disturbances)))
     r = setup.robot

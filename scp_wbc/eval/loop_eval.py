@@ -76,6 +76,15 @@ class EvalSpec:
 
         return defaults_options(self.controller_defaults) + list(self.controller_options)
 
+    def loop_config(self) -> Any:
+        """The runner's settings (:class:`~scp_wbc.eval.runner.LoopConfig`) every trial of this spec
+        runs with."""
+        from scp_wbc.eval.runner import LoopConfig
+
+        return LoopConfig(time_budget=self.time_budget, latency=self.latency, contact_frame=self.contact_frame,
+                          controller_options=self.effective_controller_options(),
+                          action_horizon=self.action_horizon or LoopConfig.action_horizon)
+
 
 #: what a spec.json written before a key ran with (how it replays and resumes)
 LEGACY_SPEC = {"method_options": [], "contact_frame": "reference",
@@ -107,15 +116,21 @@ def resolved_method(task: str, method: str, method_options: list[str]) -> dict[s
 _WORKER: dict[str, Any] = {}
 
 
-def _setup(spec: EvalSpec) -> Any:
-    import torch
-
+def spec_setup(spec: EvalSpec) -> Any:
+    """The task, robot, policy and prior (:class:`~scp_wbc.eval.episode.TrialSetup`) the trials of
+    ``spec`` share."""
     from scp_wbc.eval.episode import load_setup
 
-    torch.set_num_threads(1)
     return load_setup(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
                       ee_frame=spec.ee_frame, method_options=spec.effective_method_options(),
                       inference_steps=spec.inference_steps, action_horizon=spec.action_horizon)
+
+
+def _setup(spec: EvalSpec) -> Any:
+    import torch
+
+    torch.set_num_threads(1)
+    return spec_setup(spec)
 
 
 def _init_worker(spec_dict: dict[str, Any], parent_pid: int | None = None) -> None:
@@ -152,6 +167,8 @@ class TrialReplay:
     layout: list[Any]
     seed: int
     record: dict[str, Any] | None
+    #: With ``restore``: the recorded settings (dotted keys) left at today's value.
+    unrestored: list[str] = field(default_factory=list)
 
 
 def load_spec(out: str | Path) -> EvalSpec:
@@ -169,12 +186,17 @@ def load_spec(out: str | Path) -> EvalSpec:
     return EvalSpec(**data)
 
 
-def trial_replay(out: str | Path, group: int, trial: int) -> TrialReplay:
+def trial_replay(out: str | Path, group: int, trial: int, restore: bool = False) -> TrialReplay:
     """Layout, seed and record of trial ``trial`` of group ``group`` of the evaluation in ``out``.
 
     The layout is :func:`~scp_wbc.eval.trials.group_layout`, as :func:`evaluate` draws it, and
     the episode seed is ``trial_seed(seed, group, trial)``; with a fixed ``latency`` (seconds) the
-    re-run repeats the trial, with ``"measured"`` it repeats it only up to timing.
+    re-run repeats the trial, with ``"measured"`` it repeats it only up to timing. ``restore``: the
+    spec's options end with those that give back the configuration ``out/resolved.json`` records
+    (:func:`recorded_options`) where the task file changed since.
+
+    Raises:
+        ValueError: with ``restore``, a ``resolved.json`` that is not valid JSON.
     """
     from scp_wbc.eval.trials import group_layout, trial_seed
     from scp_wbc.sim.task import load_task
@@ -185,14 +207,21 @@ def trial_replay(out: str | Path, group: int, trial: int) -> TrialReplay:
                                  f"{spec.trials} trials")
     layout = group_layout(load_task(spec.task), spec.seed, group)
     rec = _done_trials(Path(out) / "trials.jsonl", spec).get((group, trial))
+    unrestored: list[str] = []
+    back = (recorded_options(Path(out) / RESOLVED_FILE, spec.task, spec.method, spec.effective_controller_options(),
+                             spec.effective_method_options()) if restore else None)
+    if back is not None:
+        unrestored = back.unrestored
+        spec = replace(spec, controller_options=list(spec.controller_options) + back.controller_options,
+                       method_options=list(spec.method_options) + back.method_options)
     return TrialReplay(spec=spec, group=group, trial=trial, layout=layout,
-                       seed=trial_seed(spec.seed, group, trial), record=rec)
+                       seed=trial_seed(spec.seed, group, trial), record=rec, unrestored=unrestored)
 
 
 def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
     from scp_wbc.eval.episode import run_trial
     from scp_wbc.eval.metrics import trial_metrics
-    from scp_wbc.eval.runner import Disturbances, LoopConfig
+    from scp_wbc.eval.runner import Disturbances
     from scp_wbc.eval.trials import trial_seed
 
     g, k, out = args
@@ -203,9 +232,7 @@ def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
 
         _WORKER["layouts"] = [group_layout(setup.task, spec.seed, i) for i in range(spec.groups)]
     layout = _WORKER["layouts"][g]
-    loop = LoopConfig(time_budget=spec.time_budget, latency=spec.latency, contact_frame=spec.contact_frame,
-                      controller_options=spec.effective_controller_options(),
-                      action_horizon=spec.action_horizon or LoopConfig.action_horizon)
+    loop = spec.loop_config()
     dist = Disturbances(**spec.disturbances)
     log, res = run_trial(setup, seed=trial_seed(spec.seed, g, k), layout=layout, loop=loop, disturbances=dist,
                          extra_meta={"group": g, "trial": k})

@@ -69,9 +69,13 @@ def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
     """A 1.5 s operator trial on the whiteboard: --near lists it when the distance is generous and
     not when it is tiny; --trial plays it again bit for bit, with the position limit's option on
     and off and with the velocity limit's on (the operator keeps its joints far from their limits
-    there), and prints each joint's clearance and highest speed."""
+    there), and prints each joint's clearance and highest speed; after an edit of the task file it
+    still repeats the trial, from the settings the evaluation recorded."""
     ev = tmp_path / "ev"
-    res = subprocess.run([sys.executable, "-m", "scp_wbc.cli", "eval", "--task", "whiteboard", "--method", "expert",
+    text = (ROOT / "tasks" / "whiteboard.yaml").read_text()
+    task = tmp_path / "whiteboard.yaml"
+    task.write_text(text)
+    res = subprocess.run([sys.executable, "-m", "scp_wbc.cli", "eval", "--task", str(task), "--method", "expert",
                           "--closed-loop", "--groups", "1", "--trials", "1", "--time-budget", "1.5", "--latency",
                           "0.05", "--save-logs", "--no-progress", "--out", str(ev)],
                          capture_output=True, text=True, timeout=300, cwd=ROOT, env={**ENV, "MUJOCO_GL": "egl"})
@@ -91,6 +95,9 @@ def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
         assert len(clearance) == 7 and min(clearance) > 0.0
         speed = [float(c) for c in re.search(r"v_max \(per joint\): (.*)", out).group(1).split()]
         assert len(speed) == 7 and 0.0 < max(speed) <= 0.96
+    task.write_text(text.replace("posture: {weight: 0.001,", "posture: {weight: 0.01,"))
+    out = run_example("joint_limit_replay.py", str(ev), "--trial", "0", "0", cwd=ROOT)
+    assert "repeated bit for bit" in out and "left at today's value" not in out, out
 
 
 def test_numerics_paths_runs_each_row_on_its_code_paths():
