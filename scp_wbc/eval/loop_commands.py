@@ -338,8 +338,8 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     ``--method-option KEY=VALUE`` is applied on top of the evaluation's options: the same trial
     with one setting changed."""
     from scp_wbc.eval.episode import MissingCheckpointError
-    from scp_wbc.eval.loop_eval import (RESOLVED_FILE, TrialNotFoundError, recorded_options, resolved_changes,
-                                        resolved_controller, resolved_method, trial_replay)
+    from scp_wbc.eval.loop_eval import (RESOLVED_FILE, TrialNotFoundError, resolved_changes, resolved_controller,
+                                        resolved_method, trial_replay)
 
     if args.from_eval is None or args.trial is None:
         print("scp-wbc run: --from-eval DIR and --trial G K go together (and --current-config with them)",
@@ -351,25 +351,18 @@ def _rerun_trial(args: argparse.Namespace) -> int:
               f"{Path(args.from_eval) / 'spec.json'}; leave them out", file=sys.stderr)
         return 2
     g, k = args.trial
-    try:
-        rp = trial_replay(args.from_eval, g, k)
-    except (TrialNotFoundError, FileNotFoundError) as exc:
-        print(f"scp-wbc run: {exc}", file=sys.stderr)
-        return 2
-    spec = rp.spec
     record = Path(args.from_eval) / RESOLVED_FILE
-    spec_controller, spec_method = spec.effective_controller_options(), spec.effective_method_options()
     try:  # the task file named by the spec may have been edited since the evaluation ran
-        drift = resolved_changes(record, {"controller": resolved_controller(spec.task, spec_controller),
-                                          "method": resolved_method(spec.task, spec.method, spec_method)},
-                                 spec.method) or []
-        back = (recorded_options(record, spec.task, spec.method, spec_controller, spec_method)
-                if drift and not args.current_config else None)
-    except ValueError as exc:
+        rp = trial_replay(args.from_eval, g, k, restore=not args.current_config)
+        spec, back = rp.spec, rp.restored
+        drift = back.sections if back is not None else resolved_changes(
+            record, {"controller": resolved_controller(spec.task, spec.effective_controller_options()),
+                     "method": resolved_method(spec.task, spec.method, spec.effective_method_options())},
+            spec.method) or []
+    except (TrialNotFoundError, FileNotFoundError, ValueError) as exc:
         print(f"scp-wbc run: {exc}", file=sys.stderr)
         return 2
     todays = [f"today's {d} configuration" for d in drift]
-    back_controller, back_method = (back.controller_options, back.method_options) if back else ([], [])
     if drift:
         said = (f"note: the task file and defaults now give another {' and '.join(drift)} configuration than "
                 f"{record} records")
@@ -377,12 +370,13 @@ def _rerun_trial(args: argparse.Namespace) -> int:
             print(f"{said}; this re-run plays today's (--current-config)", flush=True)
         else:
             todays = [f"today's {key}" for key in back.unrestored]
-            opts = [f"--controller-option {o}" for o in back_controller] + [f"--method-option {o}" for o in back_method]
+            opts = ([f"--controller-option {o}" for o in back.controller_options]
+                    + [f"--method-option {o}" for o in back.method_options])
             kept = f"; left at today's value: {', '.join(back.unrestored)}" if back.unrestored else ""
             print(f"{said}; this re-run restores the recorded settings ({' '.join(opts) or 'none'}){kept}", flush=True)
     added = list(args.method_option)
     contact_frame = args.contact_frame or spec.contact_frame
-    controller_options = spec_controller + back_controller + list(args.controller_option)
+    controller_options = spec.effective_controller_options() + list(args.controller_option)
     steps = spec.inference_steps if args.inference_steps is None else args.inference_steps
     horizon = spec.action_horizon if args.action_horizon is None else args.action_horizon
     if spec.method in LEARNED and (steps is not None or horizon is not None):
@@ -407,7 +401,7 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         rec, m, res = _play(spec.task, spec.robot, spec.method, checkpoint=spec.checkpoint, demos=spec.demos,
                             seed=rp.seed, time_budget=spec.time_budget, latency=spec.latency, out=out,
                             viz=args.viz, replay=not args.no_replay, ee_frame=spec.ee_frame,
-                            disturbances=dict(spec.disturbances), method_options=spec_method + back_method + added,
+                            disturbances=dict(spec.disturbances), method_options=spec.effective_method_options() + added,
                             layout=rp.layout, extra_meta={"group": g, "trial": k, "from_eval": str(args.from_eval)},
                             contact_frame=contact_frame, controller_options=controller_options,
                             inference_steps=steps, action_horizon=horizon)

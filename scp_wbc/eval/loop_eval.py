@@ -167,8 +167,14 @@ class TrialReplay:
     layout: list[Any]
     seed: int
     record: dict[str, Any] | None
-    #: With ``restore``: the recorded settings (dotted keys) left at today's value.
-    unrestored: list[str] = field(default_factory=list)
+    #: With ``restore``: the options appended to the spec's to give back what ``resolved.json``
+    #: records (None without ``restore`` or without a record).
+    restored: RecordedOptions | None = None
+
+    @property
+    def unrestored(self) -> list[str]:
+        """The recorded settings (dotted keys) left at today's value."""
+        return self.restored.unrestored if self.restored is not None else []
 
 
 def load_spec(out: str | Path) -> EvalSpec:
@@ -207,15 +213,13 @@ def trial_replay(out: str | Path, group: int, trial: int, restore: bool = False)
                                  f"{spec.trials} trials")
     layout = group_layout(load_task(spec.task), spec.seed, group)
     rec = _done_trials(Path(out) / "trials.jsonl", spec).get((group, trial))
-    unrestored: list[str] = []
     back = (recorded_options(Path(out) / RESOLVED_FILE, spec.task, spec.method, spec.effective_controller_options(),
                              spec.effective_method_options()) if restore else None)
     if back is not None:
-        unrestored = back.unrestored
         spec = replace(spec, controller_options=list(spec.controller_options) + back.controller_options,
                        method_options=list(spec.method_options) + back.method_options)
     return TrialReplay(spec=spec, group=group, trial=trial, layout=layout,
-                       seed=trial_seed(spec.seed, group, trial), record=rec, unrestored=unrestored)
+                       seed=trial_seed(spec.seed, group, trial), record=rec, restored=back)
 
 
 def _run_one(args: tuple[int, int, str]) -> dict[str, Any]:
@@ -316,6 +320,14 @@ class RecordedOptions:
     #: Dotted keys (``controller.KEY``, ``method.KEY``) left at today's value: a setting the record
     #: or today's config lacks, or a recorded value today's config refuses.
     unrestored: list[str]
+
+    @property
+    def sections(self) -> list[str]:
+        """The sections (``controller``, ``method``) in which today's configuration differed from
+        the record: those with a restored or an unrestored setting."""
+        unrestored = {key.partition(".")[0] for key in self.unrestored}
+        return [sec for sec, opts in (("controller", self.controller_options), ("method", self.method_options))
+                if opts or sec in unrestored]
 
 
 def recorded_options(path: Path, task: str, method: str, controller_options: list[str],
