@@ -33,13 +33,14 @@ def main() -> None:
     ap.add_argument("--window", type=float, nargs=2, default=None, metavar=("T0", "T1"))
     args = ap.parse_args()
     rp = trial_replay(args.eval_dir, args.group, args.trial, restore=True)
-    spec = rp.spec
-    setup = spec_setup(spec)
     if rp.unrestored:
         print(f"note: left at today's value (the task file changed since the evaluation): {', '.join(rp.unrestored)}")
-    al = setup.task.controller.approach_limit
-    if args.contact_force is not None:
-        al.contact_force = None if args.contact_force.lower() == "none" else float(args.contact_force)
+    if args.contact_force is not None:  # after the restored settings: the flag wins over the record
+        value = "null" if args.contact_force.lower() == "none" else repr(float(args.contact_force))
+        rp = rp.overriding([f"approach_limit.contact_force={value}"])
+    spec = rp.spec
+    setup = spec_setup(spec)
+    contact_force = rp.controller()["approach_limit"]["contact_force"]  # what the replay runs with
 
     ticks: list[tuple[int, float, float, bool]] = []  # (tick, force N, command N, row bound)
     count = [0]
@@ -67,7 +68,7 @@ def main() -> None:
     k, f, cmd, bound = (np.array(c) for c in zip(*ticks))
     t = (k - 1) * loop.dt  # s of simulated time (one controller tick per plant step)
     print(f"{spec.method} on {setup.task.name}, group {args.group} trial {args.trial}, contact_force "
-          f"{al.contact_force}: ended {log.meta['ended']} after {log.meta['sim_time']:.1f} s, "
+          f"{contact_force}: ended {log.meta['ended']} after {log.meta['sim_time']:.1f} s, "
           f"{len(log.meta.get('cells_left_xy') or [])} cells left")
     windows = [("pressing", f > 3.0)]
     if args.window is not None:

@@ -57,22 +57,21 @@ def replay(eval_dir: str, group: int, trial: int, external_torque: bool | None,
     from scp_wbc.eval.runner import Disturbances
 
     rp = trial_replay(eval_dir, group, trial, restore=True)
-    spec = rp.spec
-    setup = spec_setup(spec)
     if rp.unrestored:
         print(f"note: left at today's value (the task file changed since the evaluation): {', '.join(rp.unrestored)}")
-    limits = setup.task.controller.limits
-    if external_torque is not None:
-        limits.external_torque = external_torque
-    if velocity_external_torque is not None:
-        limits.velocity_external_torque = velocity_external_torque
+    # the flags go after the restored settings, so that they win over what the evaluation recorded
+    flags = {"external_torque": external_torque, "velocity_external_torque": velocity_external_torque}
+    rp = rp.overriding([f"limits.{k}={str(v).lower()}" for k, v in flags.items() if v is not None])
+    spec = rp.spec
+    setup = spec_setup(spec)
+    limits = rp.controller()["limits"]  # what the replay runs with
     loop = spec.loop_config()
     log, _ = run_trial(setup, seed=rp.seed, layout=rp.layout, loop=loop,
                        disturbances=Disturbances(**dict(spec.disturbances)))
     r = setup.robot
     clearance = np.minimum(r.q_max - log.q, log.q - r.q_min).min(axis=0)
     print(f"{spec.method} on {setup.task.name}, group {group} trial {trial}, external_torque "
-          f"{limits.external_torque}, velocity_external_torque {limits.velocity_external_torque}: "
+          f"{limits['external_torque']}, velocity_external_torque {limits['velocity_external_torque']}: "
           f"ended {log.meta['ended']} after {log.meta['sim_time']:.3f} s, "
           f"{len(log.meta.get('cells_left_xy') or [])} cells left, peak force {float(log.force_gt.max()):.1f} N")
     print("unsafe events:", ", ".join(f"{e['kind']} at {e['time']:.3f} s ({e['detail']})" for e in log.events)

@@ -176,6 +176,18 @@ class TrialReplay:
         """The recorded settings (dotted keys) left at today's value."""
         return self.restored.unrestored if self.restored is not None else []
 
+    def overriding(self, controller_options: list[str]) -> TrialReplay:
+        """This replay with ``controller_options`` (``KEY=VALUE`` of the controller block) placed
+        after every option of its spec, the restored ones included: an explicit change for the
+        replay wins over what the evaluation recorded."""
+        return replace(self, spec=replace(self.spec, controller_options=[*self.spec.controller_options,
+                                                                        *controller_options]))
+
+    def controller(self) -> dict[str, Any]:
+        """The controller block (a dict) the replay's spec resolves to, its options applied: what
+        ``resolved.json`` records for a trial run so."""
+        return resolved_controller(self.spec.task, self.spec.effective_controller_options())
+
 
 def load_spec(out: str | Path) -> EvalSpec:
     """The :class:`EvalSpec` stored in ``out/spec.json`` (unknown keys are an error)."""

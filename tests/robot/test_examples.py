@@ -70,7 +70,8 @@ def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
     not when it is tiny; --trial plays it again bit for bit, with the position limit's option on
     and off and with the velocity limit's on (the operator keeps its joints far from their limits
     there), and prints each joint's clearance and highest speed; after an edit of the task file it
-    still repeats the trial, from the settings the evaluation recorded."""
+    still repeats the trial, from the settings the evaluation recorded, and a flag for the replay
+    wins over a recorded setting."""
     ev = tmp_path / "ev"
     text = (ROOT / "tasks" / "whiteboard.yaml").read_text()
     task = tmp_path / "whiteboard.yaml"
@@ -98,6 +99,17 @@ def test_joint_limit_replay_lists_and_repeats_a_trial(tmp_path):
     task.write_text(text.replace("posture: {weight: 0.001,", "posture: {weight: 0.01,"))
     out = run_example("joint_limit_replay.py", str(ev), "--trial", "0", "0", cwd=ROOT)
     assert "repeated bit for bit" in out and "left at today's value" not in out, out
+    # the task file now turns the position limit's option off: the replay runs (and prints) the
+    # recorded value, and a flag for the replay wins over the record
+    edited = text.replace("  posture: {weight: 0.001, kp: 25.0}\n",
+                          "  posture: {weight: 0.001, kp: 25.0}\n  limits: {external_torque: false}\n")
+    assert edited != text
+    task.write_text(edited)
+    out = run_example("joint_limit_replay.py", str(ev), "--trial", "0", "0", cwd=ROOT)
+    assert re.search(r"trial 0, external_torque (\w+),", out).group(1) == "True", out
+    assert "repeated bit for bit" in out, out
+    out = run_example("joint_limit_replay.py", str(ev), "--trial", "0", "0", "--external-torque", "off", cwd=ROOT)
+    assert re.search(r"trial 0, external_torque (\w+),", out).group(1) == "False", out
 
 
 def test_numerics_paths_runs_each_row_on_its_code_paths():
