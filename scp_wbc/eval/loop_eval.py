@@ -185,7 +185,8 @@ class TrialReplay:
 
     def controller(self) -> dict[str, Any]:
         """The controller block (a dict) the replay's spec resolves to, its options applied: what
-        ``resolved.json`` records for a trial run so."""
+        ``resolved.json`` records for a trial run so (the method's own changes, such as DP's force
+        task off, come on top of it when the trial runs)."""
         return resolved_controller(self.spec.task, self.spec.effective_controller_options())
 
 
