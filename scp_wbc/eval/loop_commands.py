@@ -338,8 +338,8 @@ def _rerun_trial(args: argparse.Namespace) -> int:
     ``--method-option KEY=VALUE`` is applied on top of the evaluation's options: the same trial
     with one setting changed."""
     from scp_wbc.eval.episode import MissingCheckpointError
-    from scp_wbc.eval.loop_eval import (RESOLVED_FILE, TrialNotFoundError, resolved_changes, resolved_controller,
-                                        resolved_method, trial_replay)
+    from scp_wbc.eval.loop_eval import (RESOLVED_FILE, TrialNotFoundError, resolved_changes, resolved_method,
+                                        trial_replay)
 
     if args.from_eval is None or args.trial is None:
         print("scp-wbc run: --from-eval DIR and --trial G K go together (and --current-config with them)",
@@ -356,7 +356,7 @@ def _rerun_trial(args: argparse.Namespace) -> int:
         rp = trial_replay(args.from_eval, g, k, restore=not args.current_config)
         spec, back = rp.spec, rp.restored
         drift = back.sections if back is not None else resolved_changes(
-            record, {"controller": resolved_controller(spec.task, spec.effective_controller_options()),
+            record, {"controller": rp.controller(),
                      "method": resolved_method(spec.task, spec.method, spec.effective_method_options())},
             spec.method) or []
     except (TrialNotFoundError, FileNotFoundError, ValueError) as exc:
