@@ -42,8 +42,11 @@ clean-venv:
 # (the cpu preset's): the choice that did best in closed loop on each task (results/README.md).
 # The committed datasets were recorded with the alignment task's target taken as still
 # (normal_alignment.follow_reference=false) and no friction feed-forward
-# (force.friction_compensation=0); `make demos` records them so again. `make results` evaluates
-# under today's controller defaults (results/README.md sections 23 and 25).
+# (force.friction_compensation=0); the free-form and windscreen ones (100 episodes each) also
+# before the singularity damping, the surface approach limit, the working range and the joint
+# position limit's external torque existed (OLD_CONTROLLER). `make demos` records them so again,
+# bit for bit in every low-dimensional array. `make results` evaluates under today's controller
+# defaults (results/README.md sections 23, 25 and 51).
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?=
 STEPS    ?=
@@ -54,6 +57,8 @@ METHODS  ?= expert scp dp mdp acp
 # machine's speed and load then enter the results) or seconds (0.05: repeatable trials)
 LATENCY  ?= measured
 SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
+OLD_CONTROLLER = --controller-option singularity.active=false --controller-option approach_limit.active=false \
+  --controller-option limits.external_torque=false --controller-option limits.working_range=false
 
 .PHONY: demos checkpoints results
 
@@ -62,7 +67,7 @@ demos: $(STAMP)
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-$$(case $$t in whiteboard) echo 200;; *) echo 100;; esac)} \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) \
 	  --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
-	  --workers 2 --out data/$$t-iiwa14.zarr; done
+	  $$(case $$t in whiteboard) ;; *) echo '$(OLD_CONTROLLER)';; esac) --workers 2 --out data/$$t-iiwa14.zarr; done
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \

@@ -181,10 +181,14 @@ class LimitsConfig:
     (:meth:`~scp_wbc.control.limits.JointPositionLimit.set_disturbance`); an impact or a push
     towards a limit then cannot carry a joint past it. With ``velocity_external_torque`` the
     velocity limit counts the same acceleration (off by default: the windscreen trials ride the
-    velocity limit, and every result was run without it).
+    velocity limit, and every result was run without it). ``working_range``: the position limit
+    is the robot file's ``limits.working_range`` where it narrows the URDF's (default); off, the
+    URDF's position limits alone, as the controller was before the robot file had the key (the
+    committed free-form and windscreen datasets were recorded so).
     """
 
     position: bool = True
+    working_range: bool = True
     external_torque: bool = True
     velocity_external_torque: bool = False
     velocity: bool = True
@@ -220,7 +224,9 @@ class ApproachLimitConfig:
     tool presses, reaching zero at ``contact_force`` N (``None``, the default: never): in contact
     the surface takes it up, and counting it there cancels the force task's integral and holds
     the pressed force below its reference (about 2 N on the windscreen). The default keeps the
-    controller the committed demonstrations, checkpoints and results were made with.
+    controller the committed whiteboard demonstrations and the results were made with (the
+    free-form and windscreen demonstrations were recorded before the limit existed: ``active``
+    off).
     """
 
     active: bool = True
@@ -337,6 +343,15 @@ _DEFAULTS_OPTIONS: dict[int, tuple[str, ...]] = {
     1: ("force.friction_compensation=0", "impedance.rotate_stiffness=false"),
     2: ("impedance.rotate_stiffness=false",),
     3: (),
+}
+
+
+#: Controller keys added since evaluations record the configuration they ran (``resolved.json``),
+#: each with the value under which the controller runs as it did before the key existed. A record
+#: without such a key ran with that value (:func:`scp_wbc.eval.loop_eval.read_resolved`).
+ADDED_KEYS: dict[str, object] = {
+    "impedance.rotate_stiffness": False,
+    "limits.working_range": True,
 }
 
 

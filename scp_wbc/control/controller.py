@@ -112,7 +112,8 @@ class WholeBodyController:
         sc, st = c.singularity, self.singularity_task
         st.threshold, st.weight, st.kd = sc.threshold, sc.weight, sc.kd
         r, lim = self.robot, c.limits
-        self.position_limit = JointPositionLimit(r.work_min, r.work_max, r.a_max, lim.position_margin, lim.brake_fraction)
+        q_lo, q_hi = (r.work_min, r.work_max) if lim.working_range else (r.q_min, r.q_max)
+        self.position_limit = JointPositionLimit(q_lo, q_hi, r.a_max, lim.position_margin, lim.brake_fraction)
         self.velocity_limit = JointVelocityLimit(r.v_max, lim.velocity_margin)
         self.torque_limit = JointTorqueLimit(r.tau_max, lim.torque_margin)
         al = c.approach_limit

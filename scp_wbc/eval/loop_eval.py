@@ -292,7 +292,9 @@ def method_defaults(method: str) -> dict[str, Any] | None:
 
 def read_resolved(path: Path, method: str | None) -> dict[str, Any] | None:
     """The record of ``path`` (a ``resolved.json``), None where there is none; a recorded
-    ``method: null`` reads as :func:`method_defaults` of ``method`` (it took no config then).
+    ``method: null`` reads as :func:`method_defaults` of ``method`` (it took no config then), and
+    a controller key added since the record was written reads as the value it ran with before
+    the key existed (:data:`scp_wbc.control.config.ADDED_KEYS`).
 
     Raises:
         ValueError: the record is not valid JSON.
@@ -305,7 +307,25 @@ def read_resolved(path: Path, method: str | None) -> dict[str, Any] | None:
         raise ValueError(f"{path}: not valid JSON ({exc}); it records what this evaluation ran with") from None
     if rec.get("method", 0) is None and method is not None:
         rec = {**rec, "method": method_defaults(method)}
+    if isinstance(rec.get("controller"), dict):
+        rec = {**rec, "controller": _with_added_keys(rec["controller"])}
     return rec
+
+
+def _with_added_keys(controller: dict[str, Any]) -> dict[str, Any]:
+    """``controller`` (a recorded controller block) with each key of ``ADDED_KEYS`` it lacks set
+    to the value it ran with before the key existed."""
+    from scp_wbc.control.config import ADDED_KEYS
+
+    out = json.loads(json.dumps(controller))
+    for dotted, value in ADDED_KEYS.items():
+        *parents, leaf = dotted.split(".")
+        node = out
+        for name in parents:
+            node = node.get(name) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.setdefault(leaf, value)
+    return out
 
 
 def resolved_changes(path: Path, resolved: dict[str, Any], method: str) -> list[str] | None:

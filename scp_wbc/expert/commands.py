@@ -31,8 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    dest="controller_option",
                    help="override a key of the task's controller block, e.g. "
                         "force.friction_compensation=0 (the committed datasets were recorded with that and "
-                        "normal_alignment.follow_reference=false; stored in the dataset's attributes; "
-                        "repeatable)")
+                        "normal_alignment.follow_reference=false, the free-form and windscreen ones also with "
+                        "the Makefile's OLD_CONTROLLER; stored in the dataset's attributes; repeatable)")
     p.set_defaults(func=_demos)
 
 

@@ -53,13 +53,25 @@ def test_the_make_recipe_overrides_apply_to_every_task():
         assert plan[t]["episodes"] == 7 and plan[t]["stages"] == [30, 60]
 
 
+OLD_CONTROLLER = ("singularity.active=false", "approach_limit.active=false", "limits.external_torque=false",
+                  "limits.working_range=false")
+
+
 def test_the_make_recipe_records_demonstrations_with_the_committed_controller():
     """The committed datasets were recorded with the alignment target taken as still and no
-    friction feed-forward."""
-    demos = [line for line in _recipe() if line.startswith("demos ")]
-    assert len(demos) == len(TASKS)
-    assert all("--controller-option normal_alignment.follow_reference=false" in line for line in demos)
-    assert all("--controller-option force.friction_compensation=0" in line for line in demos)
+    friction feed-forward; the free-form and windscreen ones also before the singularity damping,
+    the approach limit, the joint limit's external torque and the working range existed."""
+    demos = {re.search(r"--task (\S+)", line).group(1): line for line in _recipe() if line.startswith("demos ")}
+    assert sorted(demos) == sorted(TASKS)
+    for task, line in demos.items():
+        options = re.findall(r"--controller-option (\S+)", line)
+        assert {"normal_alignment.follow_reference=false", "force.friction_compensation=0"} <= set(options)
+        assert set(OLD_CONTROLLER) <= set(options) if task != "whiteboard" else not set(OLD_CONTROLLER) & set(options)
+    from scp_wbc.eval.loop_eval import resolved_controller
+
+    windscreen = resolved_controller("windscreen", re.findall(r"--controller-option (\S+)", demos["windscreen"]))
+    assert not windscreen["singularity"]["active"] and not windscreen["approach_limit"]["active"]
+    assert not windscreen["limits"]["external_torque"] and not windscreen["limits"]["working_range"]
 
 
 @pytest.mark.parametrize("task", TASKS)

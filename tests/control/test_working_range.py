@@ -34,30 +34,49 @@ def test_iiwa_elbow_range_is_narrowed_and_the_hardware_limits_are_not():
     assert np.array_equal(p.work_max, p.q_max)  # no range given: the position limits
 
 
+def _reach(r, cfg: ControllerConfig) -> tuple[np.ndarray, int, float]:
+    """Joint 4 (rad) over 2.5 s of reaching 0.67 m past the home pose, the fallback count and
+    the final tool error (m)."""
+    ctrl = WholeBodyController(r, cfg)
+    plant = PinPlant(r)
+    plant.reset(r.q_home)
+    ctrl.reset(r.q_home)
+    target = r.frame_pose(r.q_home)
+    target[:3, 3] += np.array([0.6, 0.0, 0.3])
+    q4, fallback = [], 0
+    for _ in range(2500):
+        tau, st = ctrl.update(plant.q, plant.dq, None, Reference(pose=target), None)
+        fallback += st.fallback
+        plant.step(tau)
+        q4.append(plant.q[3])
+    return np.array(q4), fallback, float(np.linalg.norm(ctrl.state.p - target[:3, 3]))
+
+
 def test_reaching_past_the_workspace_keeps_the_elbow_bent():
     """A target 0.67 m beyond the home pose: without the range the elbow stretches through 0 rad
     and folds the other way; with it joint 4 stops at the range less the position margin."""
+    cfg = ControllerConfig()
     out = {}
     for narrow in (True, False):
-        r = _iiwa(narrow)
-        cfg = ControllerConfig()
-        ctrl = WholeBodyController(r, cfg)
-        plant = PinPlant(r)
-        plant.reset(r.q_home)
-        ctrl.reset(r.q_home)
-        target = r.frame_pose(r.q_home)
-        target[:3, 3] += np.array([0.6, 0.0, 0.3])
-        q4, fallback = [], 0
-        for _ in range(2500):
-            tau, st = ctrl.update(plant.q, plant.dq, None, Reference(pose=target), None)
-            fallback += st.fallback
-            plant.step(tau)
-            q4.append(plant.q[3])
-        out[narrow] = (max(q4), fallback, float(np.linalg.norm(ctrl.state.p - target[:3, 3])))
+        q4, fallback, err = _reach(_iiwa(narrow), cfg)
+        out[narrow] = (float(q4.max()), fallback, err)
     assert out[False][0] > 0.0  # through the stretched singularity
     assert out[True][0] <= -0.25 - cfg.limits.position_margin + 2e-3
     assert out[True][1] == 0 and out[False][1] == 0
     assert out[True][2] < out[False][2] + 0.03  # the tool still reaches almost as far
+
+
+def test_controller_option_working_range_off_drops_the_range_from_the_position_limit():
+    """``limits.working_range: false`` (how the committed free-form and windscreen datasets were
+    recorded): the controller runs on the URDF's position limits, exactly as for a robot file
+    without the range, and the elbow stretches through 0 rad."""
+    from scp_wbc.config import from_dict
+
+    cfg = from_dict(ControllerConfig, {"limits": {"working_range": False}}, "test")
+    q4_off, _, _ = _reach(_iiwa(narrow=True), cfg)
+    q4_bare, _, _ = _reach(_iiwa(narrow=False), ControllerConfig())
+    assert np.array_equal(q4_off, q4_bare)
+    assert q4_off.max() > 0.0
 
 
 def test_ik_keeps_the_working_range():

@@ -204,3 +204,25 @@ def test_recorded_options_name_what_cannot_be_restored(tmp_path):
     assert recorded_options(tmp_path / "none.json", task, "scp", [], []) is None
     same = recorded_options(path, task, "scp", ["posture.weight=0.004"], [f"{key}={rec['method'][key]}"])
     assert same.controller_options == [] and same.method_options == []
+
+
+def test_a_record_from_before_a_controller_key_reads_as_it_ran(tmp_path):
+    """A ``resolved.json`` written before ``limits.working_range`` existed ran with the working
+    range (today's default): it resumes and repeats with nothing to restore. One written before
+    ``impedance.rotate_stiffness`` ran with the diagonal law, which a re-run restores."""
+    from scp_wbc.eval.loop_eval import recorded_options, resolved_changes, resolved_controller, resolved_method
+
+    task = "windscreen"
+    now = {"controller": resolved_controller(task, []), "method": resolved_method(task, "scp", [])}
+    rec = json.loads(json.dumps(now, default=float))
+    del rec["controller"]["limits"]["working_range"]
+    path = tmp_path / "resolved.json"
+    path.write_text(json.dumps(rec))
+    assert resolved_changes(path, now, "scp") == []
+    back = recorded_options(path, task, "scp", [], [])
+    assert back.controller_options == [] and back.unrestored == []
+    del rec["controller"]["impedance"]["rotate_stiffness"]
+    path.write_text(json.dumps(rec))
+    assert resolved_changes(path, now, "scp") == ["controller"]
+    back = recorded_options(path, task, "scp", [], [])
+    assert back.controller_options == ["impedance.rotate_stiffness=false"] and back.unrestored == []
