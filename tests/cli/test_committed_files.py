@@ -66,7 +66,10 @@ def test_the_make_recipe_records_demonstrations_with_the_committed_controller():
     for task, line in demos.items():
         options = re.findall(r"--controller-option (\S+)", line)
         assert {"normal_alignment.follow_reference=false", "force.friction_compensation=0"} <= set(options)
-        assert set(OLD_CONTROLLER) <= set(options) if task != "whiteboard" else not set(OLD_CONTROLLER) & set(options)
+        if task == "whiteboard":  # recorded later: today's controller gives its episodes bit for bit
+            assert not set(OLD_CONTROLLER) & set(options)
+        else:
+            assert set(OLD_CONTROLLER) <= set(options)
     from scp_wbc.eval.loop_eval import resolved_controller
 
     windscreen = resolved_controller("windscreen", re.findall(r"--controller-option (\S+)", demos["windscreen"]))
