@@ -226,3 +226,40 @@ def test_a_record_from_before_a_controller_key_reads_as_it_ran(tmp_path):
     assert resolved_changes(path, now, "scp") == ["controller"]
     back = recorded_options(path, task, "scp", [], [])
     assert back.controller_options == ["impedance.rotate_stiffness=false"] and back.unrestored == []
+
+
+#: The keys of the controller block when evaluations began to record ``resolved.json``.
+_KEYS_AT_FIRST_RECORD = (
+    "approach_limit.active", "approach_limit.approach_decel", "approach_limit.brake_time",
+    "approach_limit.contact_force", "approach_limit.external_torque", "approach_limit.force_limit",
+    "approach_limit.touch_speed", "backend", "compensate_joint_damping", "damping.active", "damping.kd",
+    "damping.weight", "estimator.force_only", "estimator.gain", "estimator.model_joint_damping",
+    "estimator.pinv_damping", "estimator.retare_max_force", "estimator.tare_on_contact", "fallback_damping",
+    "force.active", "force.contact_threshold", "force.force_ref", "force.friction_compensation",
+    "force.friction_max", "force.integral_limit", "force.ki", "force.kp", "force.leak", "force.max_force",
+    "force.normal_damping", "frame.active", "frame.frame", "frame.kd_orientation", "frame.kd_position",
+    "frame.kp_orientation", "frame.kp_position", "frame.mask", "frame.max_angular_speed",
+    "frame.max_linear_speed", "frame.weight_normal", "frame.weight_orientation", "frame.weight_tangential",
+    "impedance.damping_ratio", "impedance.enforce_limits", "impedance.nullspace_damping",
+    "impedance.nullspace_stiffness", "impedance.stiffness", "limits.brake_fraction", "limits.external_torque",
+    "limits.position", "limits.position_margin", "limits.torque", "limits.torque_margin", "limits.velocity",
+    "limits.velocity_external_torque", "limits.velocity_margin", "mode", "normal_alignment.active",
+    "normal_alignment.follow_reference", "normal_alignment.kd", "normal_alignment.kp",
+    "normal_alignment.weight", "posture.active", "posture.kd", "posture.kp", "posture.nullspace",
+    "posture.q_ref", "posture.weight", "qp_eps", "qp_max_iter", "regularisation", "singularity.active",
+    "singularity.kd", "singularity.threshold", "singularity.weight",
+)
+
+
+def test_every_controller_key_added_since_the_first_record_says_how_older_records_ran():
+    """A key added to the controller block after ``resolved.json`` began must be in ``ADDED_KEYS``
+    (with the value older records ran with), or every older evaluation stops resuming."""
+    from dataclasses import asdict
+
+    from scp_wbc.config import flatten
+    from scp_wbc.control import ControllerConfig
+    from scp_wbc.control.config import ADDED_KEYS
+
+    today = {key.partition(".")[2] for key in flatten(asdict(ControllerConfig()), "controller")}
+    assert set(_KEYS_AT_FIRST_RECORD) <= today
+    assert today - set(_KEYS_AT_FIRST_RECORD) == set(ADDED_KEYS)
