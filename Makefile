@@ -44,9 +44,10 @@ clean-venv:
 # (normal_alignment.follow_reference=false) and no friction feed-forward
 # (force.friction_compensation=0); the free-form and windscreen ones (100 episodes each) also
 # before the singularity damping, the surface approach limit, the working range and the joint
-# position limit's external torque existed (OLD_CONTROLLER). `make demos` records them so again,
-# bit for bit in every low-dimensional array. `make results` evaluates under today's controller
-# defaults (results/README.md sections 23, 25 and 51).
+# position limit's external torque existed (OLD_CONTROLLER). `make demos` records them so again:
+# on one host, what the commit they were recorded at records, bit for bit in every low-dimensional
+# array (results/README.md section 51). `make results` evaluates under today's controller
+# defaults (results/README.md sections 23 and 25).
 TASKS    ?= whiteboard freeform windscreen
 EPISODES ?=
 STEPS    ?=
