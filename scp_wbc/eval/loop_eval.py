@@ -307,25 +307,22 @@ def read_resolved(path: Path, method: str | None) -> dict[str, Any] | None:
         raise ValueError(f"{path}: not valid JSON ({exc}); it records what this evaluation ran with") from None
     if rec.get("method", 0) is None and method is not None:
         rec = {**rec, "method": method_defaults(method)}
-    if isinstance(rec.get("controller"), dict):
-        rec = {**rec, "controller": _with_added_keys(rec["controller"])}
+    _add_missing_keys(rec.get("controller"))
     return rec
 
 
-def _with_added_keys(controller: dict[str, Any]) -> dict[str, Any]:
-    """``controller`` (a recorded controller block) with each key of ``ADDED_KEYS`` it lacks set
-    to the value it ran with before the key existed."""
+def _add_missing_keys(controller: Any) -> None:
+    """Set each key of ``ADDED_KEYS`` that ``controller`` (a recorded controller block, parsed
+    from its file) lacks to the value it ran with before the key existed, in place."""
     from scp_wbc.control.config import ADDED_KEYS
 
-    out = json.loads(json.dumps(controller))
     for dotted, value in ADDED_KEYS.items():
         *parents, leaf = dotted.split(".")
-        node = out
+        node = controller
         for name in parents:
             node = node.get(name) if isinstance(node, dict) else None
         if isinstance(node, dict):
             node.setdefault(leaf, value)
-    return out
 
 
 def resolved_changes(path: Path, resolved: dict[str, Any], method: str) -> list[str] | None:

@@ -61,18 +61,18 @@ def test_the_make_recipe_records_demonstrations_with_the_committed_controller():
     """The committed datasets were recorded with the alignment target taken as still and no
     friction feed-forward; the free-form and windscreen ones also before the singularity damping,
     the approach limit, the joint limit's external torque and the working range existed."""
-    demos = {re.search(r"--task (\S+)", line).group(1): line for line in _recipe() if line.startswith("demos ")}
-    assert sorted(demos) == sorted(TASKS)
-    for task, line in demos.items():
-        options = re.findall(r"--controller-option (\S+)", line)
-        assert {"normal_alignment.follow_reference=false", "force.friction_compensation=0"} <= set(options)
-        if task == "whiteboard":  # recorded later: today's controller gives its episodes bit for bit
-            assert not set(OLD_CONTROLLER) & set(options)
-        else:
-            assert set(OLD_CONTROLLER) <= set(options)
     from scp_wbc.eval.loop_eval import resolved_controller
 
-    windscreen = resolved_controller("windscreen", re.findall(r"--controller-option (\S+)", demos["windscreen"]))
+    options = {re.search(r"--task (\S+)", line).group(1): re.findall(r"--controller-option (\S+)", line)
+               for line in _recipe() if line.startswith("demos ")}
+    assert sorted(options) == sorted(TASKS)
+    for task, opts in options.items():
+        assert {"normal_alignment.follow_reference=false", "force.friction_compensation=0"} <= set(opts)
+        if task == "whiteboard":  # recorded later: today's controller gives its episodes bit for bit
+            assert not set(OLD_CONTROLLER) & set(opts)
+        else:
+            assert set(OLD_CONTROLLER) <= set(opts)
+    windscreen = resolved_controller("windscreen", options["windscreen"])
     assert not windscreen["singularity"]["active"] and not windscreen["approach_limit"]["active"]
     assert not windscreen["limits"]["external_torque"] and not windscreen["limits"]["working_range"]
 
