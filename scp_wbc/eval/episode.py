@@ -177,6 +177,13 @@ def _apply_policy_settings(policy: Any, inference_steps: int | None,
             None if action_horizon == LoopConfig.action_horizon else action_horizon)
 
 
+#: Method-config keys added since evaluations record the configuration they ran (``resolved.json``),
+#: per method, each with the value under which the method runs as it did before the key existed. A
+#: record without such a key ran with that value (:func:`scp_wbc.eval.loop_eval.read_resolved`); a
+#: record of ``"method": null`` (ACP before ``ACPConfig``) ran with the method's defaults.
+METHOD_ADDED_KEYS: dict[str, dict[str, object]] = {"scp": {}, "mdp": {}, "acp": {}}
+
+
 def method_config(method: str, options: list[str] | tuple[str, ...], task: Any = None) -> Any:
     """The method's config with ``KEY=VALUE`` options applied on top; ``None`` when the method has
     no config.

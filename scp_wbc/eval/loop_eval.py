@@ -293,8 +293,9 @@ def method_defaults(method: str) -> dict[str, Any] | None:
 def read_resolved(path: Path, method: str | None) -> dict[str, Any] | None:
     """The record of ``path`` (a ``resolved.json``), None where there is none; a recorded
     ``method: null`` reads as :func:`method_defaults` of ``method`` (it took no config then), and
-    a controller key added since the record was written reads as the value it ran with before
-    the key existed (:data:`scp_wbc.control.config.ADDED_KEYS`).
+    a controller or method key added since the record was written reads as the value it ran with
+    before the key existed (:data:`scp_wbc.control.config.ADDED_KEYS`,
+    :data:`scp_wbc.eval.episode.METHOD_ADDED_KEYS`).
 
     Raises:
         ValueError: the record is not valid JSON.
@@ -307,18 +308,20 @@ def read_resolved(path: Path, method: str | None) -> dict[str, Any] | None:
         raise ValueError(f"{path}: not valid JSON ({exc}); it records what this evaluation ran with") from None
     if rec.get("method", 0) is None and method is not None:
         rec = {**rec, "method": method_defaults(method)}
-    _add_missing_keys(rec.get("controller"))
+    from scp_wbc.control.config import ADDED_KEYS
+    from scp_wbc.eval.episode import METHOD_ADDED_KEYS
+
+    _add_missing_keys(rec.get("controller"), ADDED_KEYS)
+    _add_missing_keys(rec.get("method"), METHOD_ADDED_KEYS.get(method or "", {}))
     return rec
 
 
-def _add_missing_keys(controller: Any) -> None:
-    """Set each key of ``ADDED_KEYS`` that ``controller`` (a recorded controller block, parsed
-    from its file) lacks to the value it ran with before the key existed, in place."""
-    from scp_wbc.control.config import ADDED_KEYS
-
-    for dotted, value in ADDED_KEYS.items():
+def _add_missing_keys(section: Any, added: dict[str, object]) -> None:
+    """Set each dotted key of ``added`` that ``section`` (a recorded controller or method block,
+    parsed from its file) lacks to the value it ran with before the key existed, in place."""
+    for dotted, value in added.items():
         *parents, leaf = dotted.split(".")
-        node = controller
+        node = section
         for name in parents:
             node = node.get(name) if isinstance(node, dict) else None
         if isinstance(node, dict):

@@ -263,3 +263,62 @@ def test_every_controller_key_added_since_the_first_record_says_how_older_record
     today = {key.partition(".")[2] for key in flatten(asdict(ControllerConfig()), "controller")}
     assert set(_KEYS_AT_FIRST_RECORD) <= today
     assert today - set(_KEYS_AT_FIRST_RECORD) == set(ADDED_KEYS)
+
+
+#: The keys of each method's config when its evaluations began to record it in ``resolved.json``
+#: (scp and mdp with the record itself, acp with ``ACPConfig``; before it acp recorded null).
+_METHOD_KEYS_AT_FIRST_RECORD = {
+    "scp": ("approach_band", "approach_speed", "constrain_outside", "contain", "contain_margin", "force_ref",
+            "free_distance", "lift_distance", "lift_force", "lift_time", "max_correction", "max_depth",
+            "normal_source", "observe_registered", "orientation", "primitive.blend_time", "primitive.dmp.alpha_x",
+            "primitive.dmp.alpha_z", "primitive.dmp.min_radius", "primitive.dmp.n_basis", "primitive.dmp.n_steps",
+            "primitive.max_accel", "primitive.max_angular_speed", "primitive.max_path_accel",
+            "primitive.max_speed", "primitive.min_length", "primitive.timing", "reregister",
+            "reregister_min_points", "touch_force", "use_mapper"),
+    "mdp": ("primitive.blend_time", "primitive.dmp.alpha_x", "primitive.dmp.alpha_z", "primitive.dmp.min_radius",
+            "primitive.dmp.n_basis", "primitive.dmp.n_steps", "primitive.max_accel", "primitive.max_angular_speed",
+            "primitive.max_path_accel", "primitive.max_speed", "primitive.min_length", "primitive.timing"),
+    "acp": ("max_offset", "rotational_stiffness", "tangential_stiffness"),
+}
+
+
+def test_every_method_key_added_since_the_first_record_says_how_older_records_ran():
+    """A key added to a method's config after its first ``resolved.json`` must be in
+    ``METHOD_ADDED_KEYS`` (with the value older records ran with), or its older evaluations stop
+    resuming; every method with a config has an entry."""
+    from scp_wbc.config import flatten
+    from scp_wbc.eval.episode import METHOD_ADDED_KEYS
+    from scp_wbc.eval.loop_eval import method_defaults
+    from scp_wbc.methods import METHODS
+
+    with_config = {m for m in METHODS if method_defaults(m) is not None}
+    assert with_config == set(_METHOD_KEYS_AT_FIRST_RECORD) == set(METHOD_ADDED_KEYS)
+    for method, first in _METHOD_KEYS_AT_FIRST_RECORD.items():
+        today = {key.partition(".")[2] for key in flatten(method_defaults(method), "method")}
+        assert set(first) <= today, method
+        assert today - set(first) == set(METHOD_ADDED_KEYS[method]), method
+
+
+def test_a_record_from_before_a_method_key_reads_as_it_ran(tmp_path, monkeypatch):
+    """A method key listed as added reads, in a record that lacks it, as the value it names: the
+    record resumes when that is today's value and restores it on a re-run when it is not."""
+    from scp_wbc.eval import episode
+    from scp_wbc.eval.loop_eval import recorded_options, resolved_changes, resolved_controller
+
+    task = "windscreen"
+    now = {"controller": resolved_controller(task, []), "method": resolved_method(task, "mdp", [])}
+    rec = json.loads(json.dumps(now, default=float))
+    del rec["method"]["primitive"]["blend_time"]
+    path = tmp_path / "resolved.json"
+    path.write_text(json.dumps(rec))
+    assert resolved_changes(path, now, "mdp") == ["method"]  # not listed: a lacking key is a change
+    today = now["method"]["primitive"]["blend_time"]
+    monkeypatch.setitem(episode.METHOD_ADDED_KEYS, "mdp", {"primitive.blend_time": today})
+    assert resolved_changes(path, now, "mdp") == []
+    assert recorded_options(path, task, "mdp", [], []).method_options == []
+    monkeypatch.setitem(episode.METHOD_ADDED_KEYS, "mdp", {"primitive.blend_time": 2.0 * today + 0.1})
+    assert resolved_changes(path, now, "mdp") == ["method"]
+    back = recorded_options(path, task, "mdp", [], [])
+    assert back.method_options == [f"primitive.blend_time={json.dumps(2.0 * today + 0.1)}"]
+    assert back.unrestored == []
+    assert json.loads(path.read_text()) == rec  # reading fills the parsed record, not the file
