@@ -48,7 +48,8 @@ def resolve_checkpoint(task: str, robot: str, checkpoint: str | Path | None) -> 
     """The checkpoint to use: the given path, else the committed default; raises with the fix."""
     path = Path(checkpoint) if checkpoint else default_checkpoint(task, robot)
     if not path.is_file():
-        where = f"{path}" if checkpoint else f"{path} (the default for task {Path(task).stem}, robot {Path(robot).stem})"
+        where = (f"{path}" if checkpoint
+                 else f"{path} (the default for task {Path(task).stem}, robot {Path(robot).stem})")
         raise MissingCheckpointError(f"no policy checkpoint at {where}; make one with: {make_commands(task, robot)}")
     return path
 
