@@ -20,6 +20,7 @@ from scp_wbc.data.replay_buffer import ReplayBuffer, SchemaMismatchError, demos_
 from scp_wbc.expert.episode import (EpisodeConfig, EpisodeResult, ExpertMethod, prepare_robot_and_plant, run_episode,
                                     start_configuration)
 from scp_wbc.expert.operator import OperatorConfig
+from scp_wbc.expert.start import StartSpread, draw_start, start_task
 
 
 class DemosError(ConfigError):
@@ -43,15 +44,23 @@ class DemosReport:
     seconds: float
 
 
-def dataset_attrs(task: Any, robot: Any, seed: int, controller_options: list[str] | None = None) -> dict[str, Any]:
+def dataset_attrs(task: Any, robot: Any, seed: int, controller_options: list[str] | None = None,
+                  stain_options: list[str] | None = None, start_spread: StartSpread | None = None) -> dict[str, Any]:
     """Root attributes of a demonstration dataset (compared when a dataset is resumed).
     ``controller_options``: the ``KEY=VALUE`` changes already applied to ``task.controller``
     (a dataset recorded before the key has none stored, and is not checked for it), on the
     controller defaults of revision ``controller_defaults``
-    (:data:`~scp_wbc.control.config.CONTROLLER_DEFAULTS`; see :func:`resumable_attrs`)."""
+    (:data:`~scp_wbc.control.config.CONTROLLER_DEFAULTS`; see :func:`resumable_attrs`).
+    ``stain_options`` (those applied to ``task.stains``) and ``start_spread`` are stored only when
+    given (a dataset without them used the task's stains and its approach pose)."""
     from scp_wbc.control.config import CONTROLLER_DEFAULTS
 
-    return {"task": task.name, "robot": robot.name, "camera_names": list(task.cameras.names),
+    extra: dict[str, Any] = {}
+    if stain_options:
+        extra["stain_options"] = list(stain_options)
+    if start_spread is not None and start_spread.active:
+        extra["start_spread"] = start_spread.to_json()
+    return {**extra, "task": task.name, "robot": robot.name, "camera_names": list(task.cameras.names),
             "image_size": list(task.cameras.size), "camera_fovy_deg": float(task.cameras.fovy_deg),
             "camera_framing": float(task.cameras.framing), "low_dim_hz": float(task.episode.record_hz),
             "image_hz": float(task.episode.policy_hz), "seed": int(seed), "generator": "scripted-operator",
@@ -104,7 +113,8 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
                    episode_config: EpisodeConfig | None = None, operator_config: OperatorConfig | None = None,
                    progress: Callable[[int, int], None] | None = None,
                    on_episode: Callable[[dict[str, Any]], None] | None = None,
-                   controller_options: list[str] | None = None, workers: int = 1) -> DemosReport:
+                   controller_options: list[str] | None = None, workers: int = 1,
+                   stain_options: list[str] | None = None, start_spread: StartSpread | None = None) -> DemosReport:
     """Write ``episodes`` scripted demonstrations of ``task`` with ``robot`` to the buffer at ``out``.
 
     Args:
@@ -122,10 +132,15 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
         workers: processes that run attempts at once (>= 1). The attempts are still written in
             order, by this process, so the dataset is the one a single process writes, bit for
             bit; attempts run ahead of the last one needed are dropped.
+        stain_options: the ``KEY=VALUE`` changes applied to ``task.stains`` (recorded; the caller
+            applies them).
+        start_spread: start a share of the episodes above a drawn point (recorded, and each
+            episode's start in its metadata); None or inactive: all at the approach pose.
 
     Raises:
         DemosError: ``episodes < 1`` or ``workers < 1``; SchemaMismatchError: ``out`` holds
-        another schema or attrs.
+        another schema or attrs, or episodes recorded before the dataset stored what it now asks
+        for (stain options, a start spread).
     """
     import time
 
@@ -137,15 +152,20 @@ def generate_demos(task: Any, robot: Any, episodes: int, seed: int, out: str | P
     cfg = episode_config or EpisodeConfig()
     cfg.images = True
     schema = demos_schema(robot.n, list(task.cameras.names), tuple(task.cameras.size))
-    rb = ReplayBuffer.open_or_create(out, resumable_attrs(out, dataset_attrs(task, robot, seed, controller_options)),
-                                     schema)
+    attrs = resumable_attrs(out, dataset_attrs(task, robot, seed, controller_options, stain_options, start_spread))
+    rb = ReplayBuffer.open_or_create(out, attrs, schema)
+    for key in ("stain_options", "start_spread"):  # stored only when given: compare their absence too
+        if (key in attrs) != (key in rb.attrs):
+            raise SchemaMismatchError(f"{out}: its episodes were recorded {'without' if key in attrs else 'with'} "
+                                      f"{key} {rb.attrs.get(key, '')}; record these into another --out")
+    spread = start_spread if start_spread is not None and start_spread.active else None
     have = rb.n_episodes
     metas = rb.attrs["episodes"]
     first = (max(int(m.get("attempt", -1)) for m in metas) + 1) if metas else 0
     limit = first + (max_attempts if max_attempts is not None else 2 * (episodes - have) + 10)
     written = failed = attempts = 0
     if rb.n_episodes < episodes:
-        setup = _Setup(task, robot, seed, cfg, operator_config)
+        setup = _Setup(task, robot, seed, cfg, operator_config, spread)
         results = (_parallel_attempts(setup, first, limit, int(workers)) if workers > 1
                    else _serial_attempts(setup, first, limit))
         try:
@@ -177,12 +197,27 @@ class _Setup(NamedTuple):
     seed: int
     config: EpisodeConfig
     operator: OperatorConfig | None
+    start: StartSpread | None = None
 
 
 def _run_attempt(plant: Any, q0: np.ndarray, setup: _Setup, attempt: int) -> EpisodeResult:
-    res = run_episode(setup.task, setup.robot, ExpertMethod(setup.operator), seed=episode_seed(setup.seed, attempt),
-                      config=setup.config, plant=plant, q0=q0)
+    """One attempt from ``q0`` (the approach configuration), or from the start its seed draws
+    when the dataset spreads its starts (``start`` in the metadata: local x, y and height, m;
+    an unreachable draw starts at ``q0`` and records None)."""
+    seed = episode_seed(setup.seed, attempt)
+    start = draw_start(setup.start, setup.task, seed) if setup.start is not None else None
+    if start is not None:
+        from scp_wbc.robot.ik import IKError
+
+        try:
+            q0 = start_configuration(setup.robot, start_task(setup.task, start))
+        except IKError:
+            start = None
+    res = run_episode(setup.task, setup.robot, ExpertMethod(setup.operator), seed=seed, config=setup.config,
+                      plant=plant, q0=q0)
     res.meta = dict(res.meta, attempt=attempt)
+    if setup.start is not None:
+        res.meta["start"] = None if start is None else [round(v, 6) for v in start]
     return res
 
 

@@ -259,3 +259,65 @@ def test_a_dataset_of_the_earlier_controller_defaults_goes_on_only_under_that_co
     rb = ReplayBuffer.open(out, "r")
     assert rb.n_episodes == 2 and rb.attrs["controller_options"] == [opt]
     assert rb.attrs.get("controller_defaults") == (None if revision == 1 else 2)
+
+
+def test_draw_start_covers_the_stain_region_at_the_asked_share_and_heights(setup):
+    """About ``fraction`` of the episodes draw a start, each over the placement region at a
+    height in range; the same episode seed draws the same start; fraction 0 draws none."""
+    from scp_wbc.config import ConfigError
+    from scp_wbc.expert.start import StartSpread, draw_start
+
+    task, _ = setup
+    spread = StartSpread(fraction=0.5, height=(0.03, 0.08))
+    starts = [draw_start(spread, task, episode_seed(3, k)) for k in range(400)]
+    drawn = [s for s in starts if s is not None]
+    assert 160 < len(drawn) < 240
+    x0, x1, y0, y1 = task.stains.placement_region(tuple(task.surface.size))
+    xs, ys, hs = np.array(drawn).T
+    assert xs.min() >= x0 and xs.max() <= x1 and ys.min() >= y0 and ys.max() <= y1
+    assert hs.min() >= 0.03 and hs.max() <= 0.08 and np.ptp(xs) > 0.5 * (x1 - x0)
+    assert draw_start(spread, task, episode_seed(3, 7)) == starts[7]
+    assert draw_start(StartSpread(), task, episode_seed(3, 7)) is None
+    with pytest.raises(ConfigError, match="fraction"):
+        StartSpread(fraction=1.5).validate()
+    with pytest.raises(ConfigError, match="height"):
+        StartSpread(fraction=0.5, height=(0.1, 0.05)).validate()
+
+
+#: a stain option: the small task's blob moved and made to need two passes
+LAYOUT = "layout=[{kind: blob, points: [[0.0, 0.05]], radii: [0.02, 0.02], passes: 2}]"
+
+
+def test_a_spread_dataset_starts_where_it_records_and_resumes_only_as_recorded(small_task_file, tmp_path, capsys):
+    """``--start-spread 1`` starts every episode with the tool at its recorded start (local x, y
+    and height above the surface), not at the approach pose; the stain options are applied and
+    stored; the dataset goes on only with the same options."""
+    from scp_wbc.sim.task import load_task
+
+    task = load_task(small_task_file)
+    surface = task.make_surface(load_robot("iiwa14").base_pose)
+    out = tmp_path / "spread.zarr"
+    base = ["demos", "--task", str(small_task_file), "--out", str(out), "--no-progress", "--time-budget", "14"]
+    spread, stains = ["--start-spread", "1", "--start-height", "0.03", "0.06"], ["--stain-option", LAYOUT]
+    args = base + spread + stains
+    assert cli_main(args + ["--episodes", "2"]) == 0
+    rb = ReplayBuffer.open(out, "r")
+    assert rb.attrs["start_spread"] == {"fraction": 1.0, "height": [0.03, 0.06]}
+    assert rb.attrs["stain_options"] == [LAYOUT]
+    firsts = []
+    for i in range(rb.n_episodes):
+        ep = rb.get_episode(i)
+        x, y, h = ep.meta["start"]
+        px, py, d = surface.project(ep.low_dim["tool_pos"][0].astype(float))
+        assert float(px) == pytest.approx(x, abs=3e-3) and float(py) == pytest.approx(y, abs=3e-3)
+        assert float(d) == pytest.approx(h, abs=3e-3)
+        assert ep.meta["stain_layout"][0]["points"] == [[0.0, 0.05]] and ep.meta["stain_layout"][0]["passes"] == 2
+        assert ep.meta["success"]
+        firsts.append(ep.low_dim["tool_pos"][0])
+    assert np.linalg.norm(firsts[0] - firsts[1]) > 0.01  # two draws, two starts
+    for other in (base + stains, base + spread):
+        assert cli_main(other + ["--episodes", "3"]) == 2
+        assert "another --out" in capsys.readouterr().err
+    assert ReplayBuffer.open(out, "r").n_episodes == 2
+    assert cli_main(args + ["--episodes", "1", "--stain-option", "passes=[0, 1]"]) == 2
+    assert "passes" in capsys.readouterr().err
