@@ -206,18 +206,32 @@ def test_recorded_options_name_what_cannot_be_restored(tmp_path):
     assert same.controller_options == [] and same.method_options == []
 
 
+def _record_without(tmp_path: Path, task: str, method: str, dotted: str) -> tuple[dict, dict, Path]:
+    """Today's resolved configuration of ``method`` on ``task``, and a ``resolved.json`` in
+    ``tmp_path`` that records it without the dotted key (``controller.KEY`` or ``method.KEY``), as
+    written before that key existed: ``(today, record, path)``."""
+    from scp_wbc.eval.loop_eval import resolved_controller
+
+    now = {"controller": resolved_controller(task, []), "method": resolved_method(task, method, [])}
+    rec = json.loads(json.dumps(now, default=float))
+    *parents, leaf = dotted.split(".")
+    node = rec
+    for name in parents:
+        node = node[name]
+    del node[leaf]
+    path = tmp_path / "resolved.json"
+    path.write_text(json.dumps(rec))
+    return now, rec, path
+
+
 def test_a_record_from_before_a_controller_key_reads_as_it_ran(tmp_path):
     """A ``resolved.json`` written before ``limits.working_range`` existed ran with the working
     range (today's default): it resumes and repeats with nothing to restore. One written before
     ``impedance.rotate_stiffness`` ran with the diagonal law, which a re-run restores."""
-    from scp_wbc.eval.loop_eval import recorded_options, resolved_changes, resolved_controller, resolved_method
+    from scp_wbc.eval.loop_eval import recorded_options, resolved_changes
 
     task = "windscreen"
-    now = {"controller": resolved_controller(task, []), "method": resolved_method(task, "scp", [])}
-    rec = json.loads(json.dumps(now, default=float))
-    del rec["controller"]["limits"]["working_range"]
-    path = tmp_path / "resolved.json"
-    path.write_text(json.dumps(rec))
+    now, rec, path = _record_without(tmp_path, task, "scp", "controller.limits.working_range")
     assert resolved_changes(path, now, "scp") == []
     back = recorded_options(path, task, "scp", [], [])
     assert back.controller_options == [] and back.unrestored == []
@@ -303,14 +317,10 @@ def test_a_record_from_before_a_method_key_reads_as_it_ran(tmp_path, monkeypatch
     """A method key listed as added reads, in a record that lacks it, as the value it names: the
     record resumes when that is today's value and restores it on a re-run when it is not."""
     from scp_wbc.eval import episode
-    from scp_wbc.eval.loop_eval import recorded_options, resolved_changes, resolved_controller
+    from scp_wbc.eval.loop_eval import recorded_options, resolved_changes
 
     task = "windscreen"
-    now = {"controller": resolved_controller(task, []), "method": resolved_method(task, "mdp", [])}
-    rec = json.loads(json.dumps(now, default=float))
-    del rec["method"]["primitive"]["blend_time"]
-    path = tmp_path / "resolved.json"
-    path.write_text(json.dumps(rec))
+    now, rec, path = _record_without(tmp_path, task, "mdp", "method.primitive.blend_time")
     assert resolved_changes(path, now, "mdp") == ["method"]  # not listed: a lacking key is a change
     today = now["method"]["primitive"]["blend_time"]
     monkeypatch.setitem(episode.METHOD_ADDED_KEYS, "mdp", {"primitive.blend_time": today})
