@@ -9,6 +9,7 @@ where it stopped.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, NamedTuple
@@ -21,6 +22,9 @@ from scp_wbc.expert.episode import (EpisodeConfig, EpisodeResult, ExpertMethod, 
                                     start_configuration)
 from scp_wbc.expert.operator import OperatorConfig
 from scp_wbc.expert.start import StartSpread, draw_start, start_task
+
+
+log = logging.getLogger(__name__)
 
 
 class DemosError(ConfigError):
@@ -211,7 +215,8 @@ def _run_attempt(plant: Any, q0: np.ndarray, setup: _Setup, attempt: int) -> Epi
 
         try:
             q0 = start_configuration(setup.robot, start_task(setup.task, start))
-        except IKError:
+        except IKError as exc:
+            log.warning("attempt %d starts at the approach pose: the drawn start is out of reach (%s)", attempt, exc)
             start = None
     res = run_episode(setup.task, setup.robot, ExpertMethod(setup.operator), seed=seed, config=setup.config,
                       plant=plant, q0=q0)

@@ -321,3 +321,30 @@ def test_a_spread_dataset_starts_where_it_records_and_resumes_only_as_recorded(s
     assert ReplayBuffer.open(out, "r").n_episodes == 2
     assert cli_main(args + ["--episodes", "1", "--stain-option", "passes=[0, 1]"]) == 2
     assert "passes" in capsys.readouterr().err
+
+
+def test_a_drawn_start_out_of_reach_starts_at_the_approach_pose_and_says_so(setup, tmp_path, monkeypatch, caplog):
+    """When no configuration reaches the drawn start, the episode starts at the approach pose,
+    records ``start: null`` and a warning names the attempt."""
+    import logging
+
+    from scp_wbc.expert import demos
+    from scp_wbc.expert.start import StartSpread
+    from scp_wbc.robot.ik import IKError
+
+    task, robot = setup
+    approach = start_configuration(robot, task)
+
+    def unreachable(robot_, task_, seed=0):
+        if task_ is not task:
+            raise IKError("out of reach")
+        return approach
+
+    monkeypatch.setattr(demos, "start_configuration", unreachable)
+    out = tmp_path / "far.zarr"
+    with caplog.at_level(logging.WARNING, logger="scp_wbc.expert.demos"):
+        generate_demos(task, robot, 1, 0, out, episode_config=EpisodeConfig(time_budget=BUDGET),
+                       start_spread=StartSpread(fraction=1.0))
+    ep = ReplayBuffer.open(out, "r").get_episode(0)
+    assert ep.meta["start"] is None and "attempt 0 starts at the approach pose" in caplog.text
+    np.testing.assert_allclose(ep.low_dim["joint_pos"][0], approach, atol=1e-6)
