@@ -194,6 +194,21 @@ def failure_mode(log: RunLog, contact_share: float = 0.5) -> str:
     return "stalled_on_surface" if c.size and float(c.mean()) >= contact_share else "stalled_off_surface"
 
 
+def lifted_with_cells_left(log: RunLog, min_off: float = 1.0) -> bool:
+    """Whether the tool, after its first contact, stayed off the surface for ``min_off`` s or more
+    while stained cells were left: the trial had to come back to them (with :func:`success`, it did)."""
+    t = np.asarray(log.time, float)
+    c = np.asarray(log.in_contact, bool)
+    left = np.asarray(log.stains_remaining) > 0
+    if not c.any():
+        return False
+    off = ~c & left
+    off[: int(np.argmax(c))] = False
+    edges = np.diff(np.concatenate([[0], off.astype(np.int8), [0]]))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]  # spells off[starts:ends]
+    return bool(np.any(t[np.minimum(ends, len(t) - 1)] - t[starts] >= min_off))
+
+
 @dataclass
 class TrialOutcome:
     """How a trial ended: success, stained cells at the start and at the end, failure mode."""

@@ -305,7 +305,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
     head = "| | " + " | ".join(f"**{_label(m)}**" if m == "scp" else _label(m) for m in methods) + " |"
     sep = "|---|" + "---|" * len(methods)
     succ, awt, sp, so, acc, uns, n, fc, sd = [], [], [], [], [], [], [], [], []
-    cleaned, modes, left, aim, part, unseen = [], [], [], [], [], []
+    cleaned, modes, left, aim, part, unseen, lifted = [], [], [], [], [], [], []
     depth = pressed_depth(task.split(" ")[0])
     for m in methods:
         d, r = rows[m]
@@ -330,6 +330,7 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
         part.append(_num(None if a.part_wiped is None else 100.0 * a.part_wiped, 0))
         k, rec, med_px = residue_stats(d)
         unseen.append(f"{k} of {rec} ({med_px:.0f} px)" if rec else "--")
+        lifted.append(_came_back(logs))
     lines = [f"### {task}", "", head, sep,
              "| Succ $\\uparrow$ | " + " | ".join(succ) + " |",
              "| AWT $\\downarrow$ | " + " | ".join(awt) + " |",
@@ -348,8 +349,21 @@ def task_table(task: str, rows: dict[str, tuple[Path, dict[str, Any]]]) -> str:
              "| cells left that had some but not all of their passes (%) | " + " | ".join(part) + " |",
              "| failed trials whose residue the policy's cameras did not show at the end (of those "
              "that record it; median px showing it) | " + " | ".join(unseen) + " |",
+             "| trials that lifted off the surface for 1 s or more with cells left: cleaned in the end / "
+             "all (from the saved run logs) | " + " | ".join(lifted) + " |",
              "| trials | " + " | ".join(n) + " |", ""]
     return "\n".join(lines)
+
+
+def _came_back(logs: list[Any]) -> str:
+    """``cleaned / lifted`` over the run logs that lifted with cells left
+    (:func:`~scp_wbc.eval.metrics.lifted_with_cells_left`); ``--`` without logs."""
+    from scp_wbc.eval.metrics import lifted_with_cells_left, success
+
+    if not logs:
+        return "--"
+    lifted = [log for log in logs if lifted_with_cells_left(log)]
+    return f"{sum(success(log) for log in lifted)} / {len(lifted)}"
 
 
 def _depth_note(depth: float | None) -> str:

@@ -7,8 +7,8 @@ import pytest
 
 from scp_wbc.eval.log import RunLog, RunLogError
 from scp_wbc.eval.metrics import (aggregate, awt, contact_loss_fraction, curvature_profile, failure_mode,
-                                  last_removal_time, peak_force, sae, success, touchdown_speeds, trial_metrics,
-                                  acceleration_profile)
+                                  last_removal_time, lifted_with_cells_left, peak_force, sae, success,
+                                  touchdown_speeds, trial_metrics, acceleration_profile)
 
 
 def make_log(T=121, dt=1 / 120, **over):
@@ -202,6 +202,8 @@ def test_report_failure_rows_come_from_the_record_or_else_from_a_complete_set_of
     assert "| cells removed (%, all trials) | 25.0 |" in md
     assert "| failed trials: stalled on / off the surface, unsafe | 0 / 2 / 0 |" in md
     assert "| cells left by a failed trial (median) | 7 |" in md
+    # neither log lifted with cells left: the first stays on, the second never touches
+    assert "cleaned in the end / all (from the saved run logs) | 0 / 0 |" in md
 
 
 def test_aggregate_gives_no_failure_figures_over_a_part_of_the_trials():
@@ -212,3 +214,21 @@ def test_aggregate_gives_no_failure_figures_over_a_part_of_the_trials():
     s = aggregate([[new, old]])
     assert s["failures"] is None and s["cleaned_fraction"] is None and s["cells_left_median"] is None
     assert aggregate([[new, new]])["failures"] == {"unsafe": 0, "stalled_on_surface": 0, "stalled_off_surface": 2}
+
+
+def test_lifted_with_cells_left_needs_a_spell_off_the_surface_after_contact_with_cells_left():
+    T = 481  # 4 s
+    t = np.arange(T) / 120
+    left = np.where(t < 3.0, 6, 0).astype(int)  # cleaned at 3 s
+    # on 0.5-1 s, off 1-2.5 s (1.5 s, cells left), on again until clean: came back
+    back = make_log(T, stains_remaining=left, in_contact=((t >= 0.5) & (t < 1.0)) | (t >= 2.5))
+    assert lifted_with_cells_left(back) and success(replace(back, meta={"time_budget": 10.0}))
+    # off for 0.5 s only: too short for min_off = 1 s, long enough for 0.4 s
+    short = make_log(T, stains_remaining=left, in_contact=((t >= 0.5) & (t < 1.0)) | (t >= 1.5))
+    assert not lifted_with_cells_left(short) and lifted_with_cells_left(short, min_off=0.4)
+    # the approach before the first contact does not count, nor a lift once clean
+    late = make_log(T, stains_remaining=left, in_contact=(t >= 2.0) & (t < 3.1))
+    assert not lifted_with_cells_left(late)
+    # lifted for good with cells left (to the end of the log)
+    gone = make_log(T, stains_remaining=np.full(T, 4), in_contact=(t >= 0.5) & (t < 2.5))
+    assert lifted_with_cells_left(gone) and not lifted_with_cells_left(make_log(T))
