@@ -8,7 +8,8 @@ may differ: each source's are kept in ``sources`` and every episode's record nam
 (``source``: index into ``sources``; ``source_episode``: its index there).
 
 The merged dataset is written beside ``out`` and moved there when complete, so ``out`` holds
-either nothing or every episode.
+either nothing or every episode. A merge into an ``out`` that already joins the same sources (by
+fingerprint, in order) leaves it as it is, so a recipe can run the merge every time.
 """
 
 from __future__ import annotations
@@ -29,8 +30,12 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path,
     """Write the episodes of ``sources`` (in order) to a new dataset at ``out``; returns it open
     for reading.
 
+    When ``out`` is a merge of datasets with the fingerprints of ``sources``, in the same order, it
+    is returned as it is (nothing is written).
+
     Raises:
-        ReplayBufferError: fewer than two sources, ``out`` exists or is one of them;
+        ReplayBufferError: fewer than two sources, ``out`` is one of them, or ``out`` exists and is
+            not a merge of exactly these datasets as they are now;
         SchemaMismatchError: the sources differ in schema or in one of :data:`SHARED_ATTRS`.
     """
     paths = [Path(s) for s in sources]
@@ -39,9 +44,9 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path,
         raise ReplayBufferError(f"merging needs at least two datasets, got {len(paths)}")
     if any(out.resolve() == p.resolve() for p in paths):
         raise ReplayBufferError(f"{out} is one of the datasets merged")
-    if out.exists():
-        raise ReplayBufferError(f"{out} exists; merge into a new --out")
     buffers = [ReplayBuffer.open(p, "r") for p in paths]
+    if out.exists():
+        return _existing_merge(out, paths, buffers)
     first = buffers[0]
     for p, rb in zip(paths[1:], buffers[1:]):
         diff = first.schema.diff(rb.schema)
@@ -74,3 +79,22 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path,
     del merged
     partial.rename(out)
     return ReplayBuffer.open(out, "r")
+
+
+def _existing_merge(out: Path, paths: Sequence[Path], buffers: Sequence[ReplayBuffer]) -> ReplayBuffer:
+    """``out`` opened for reading when it joins ``buffers`` as they are now, else an error."""
+    try:
+        done = ReplayBuffer.open(out, "r")
+    except ReplayBufferError as e:
+        raise ReplayBufferError(f"{out} exists and is not a readable dataset ({e}); merge into a new --out") from e
+    recorded = [src.get("fingerprint") for src in done.attrs.get("sources", [])] \
+        if done.attrs.get("generator") == "merged" else None
+    if recorded is None:
+        raise ReplayBufferError(f"{out} exists and is not a merged dataset; merge into a new --out")
+    now = [rb.fingerprint() for rb in buffers]
+    if recorded != now:
+        changed = [str(p) for p, a, b in zip(paths, recorded, now) if a != b]
+        why = (f"{len(recorded)} datasets, not these {len(now)}" if len(recorded) != len(now)
+               else f"other data than {', '.join(changed)} now holds")
+        raise ReplayBufferError(f"{out} exists and was merged from {why}; merge into a new --out")
+    return done

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 from scp_wbc.config import int_arg
 
@@ -48,9 +49,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Write the episodes of every DATASET, in order, to a new dataset at --out. The datasets "
                     "must share the schema, task, robot, cameras and rates; their other attributes (seed, "
                     "controller, stain and start options) are kept per source, and each episode's record "
-                    "names its source. --out is complete or absent (written beside it, then moved).")
+                    "names its source. --out is complete or absent (written beside it, then moved); an --out "
+                    "that already joins these datasets as they are now is left as it is.")
     m.add_argument("datasets", nargs="+", help="dataset directories (zarr), at least two")
-    m.add_argument("--out", required=True, help="new dataset directory (zarr); must not exist")
+    m.add_argument("--out", required=True, help="dataset directory (zarr) to write; if it exists it must be a merge of exactly these "
+                        "datasets")
     m.set_defaults(func=_merge)
 
 
@@ -103,7 +106,9 @@ def _demos(args: argparse.Namespace) -> int:
 def _merge(args: argparse.Namespace) -> int:
     from scp_wbc.data.merge import merge_datasets
 
+    existed = Path(args.out).exists()
     rb = merge_datasets(args.datasets, args.out)
     counts = " + ".join(str(src["episodes"]) for src in rb.attrs["sources"])
-    print(f"{args.out}: {rb.n_episodes} episodes ({counts}), {rb.n_steps} samples, {rb.n_images} images per camera")
+    print(f"{args.out}: {rb.n_episodes} episodes ({counts}), {rb.n_steps} samples, {rb.n_images} images per camera"
+          + (" (already merged from these datasets; left as it was)" if existed else ""))
     return 0

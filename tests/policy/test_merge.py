@@ -71,4 +71,26 @@ def test_an_interrupted_merge_leaves_no_dataset_and_a_second_one_completes(tmp_p
     monkeypatch.setattr(ReplayBuffer, "append_episode", real)
     assert cli_main(["demos-merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "m")]) == 0
     assert ReplayBuffer.open(tmp_path / "m").n_episodes == 4 and not (tmp_path / "m.partial").exists()
-    assert cli_main(["demos-merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "m")]) == 2
+
+
+def test_a_merge_already_made_from_the_same_datasets_is_left_and_any_other_is_refused(tmp_path):
+    for name, seed in (("a", 0), ("b", 1), ("c", 2)):
+        write_synthetic_dataset(tmp_path / name, 2, seed=seed, image_size=SIZE, duration=1.0)
+    args = ["demos-merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "m")]
+    assert cli_main(args) == 0
+    before = ReplayBuffer.open(tmp_path / "m").fingerprint()
+    stamp = {f: f.stat().st_mtime_ns for f in (tmp_path / "m").rglob("*") if f.is_file()}
+    assert cli_main(args) == 0  # the same sources as they are: nothing is written
+    assert {f: f.stat().st_mtime_ns for f in (tmp_path / "m").rglob("*") if f.is_file()} == stamp
+    with pytest.raises(ReplayBufferError, match="other data than .*c now holds"):
+        merge_datasets([tmp_path / "a", tmp_path / "c"], tmp_path / "m")
+    with pytest.raises(ReplayBufferError, match="2 datasets, not these 3"):
+        merge_datasets([tmp_path / "a", tmp_path / "b", tmp_path / "c"], tmp_path / "m")
+    with pytest.raises(ReplayBufferError, match="other data than"):
+        merge_datasets([tmp_path / "b", tmp_path / "a"], tmp_path / "m")  # order counts
+    write_synthetic_dataset(tmp_path / "b", 1, seed=3, image_size=SIZE, duration=1.0)  # b rewritten
+    assert cli_main(args) == 2
+    with pytest.raises(ReplayBufferError, match="not a merged dataset"):
+        merge_datasets([tmp_path / "a", tmp_path / "b"], tmp_path / "c")
+    assert ReplayBuffer.open(tmp_path / "m").fingerprint() == before
+    assert ReplayBuffer.open(tmp_path / "c").n_episodes == 2
