@@ -35,13 +35,22 @@ def _recipe(*args: str) -> list[str]:
 
 
 def _per_task(lines: list[str]) -> dict[str, dict]:
+    """Per task: the episodes of the dataset its last training stage reads (a merge counts its
+    sources'), every stage's steps in order, and the cameras of the last stage."""
     plan: dict[str, dict] = {t: {"episodes": None, "stages": [], "cameras": None} for t in TASKS}
+    made: dict[str, tuple[str, int]] = {}  # dataset path -> (task, episodes)
     for line in lines:
         if line.startswith("demos "):
-            t = re.search(r"--task (\S+)", line).group(1)
-            plan[t]["episodes"] = int(re.search(r"--episodes (\d+)", line).group(1))
+            out = re.search(r"--out (\S+)", line).group(1)
+            made[out] = (re.search(r"--task (\S+)", line).group(1), int(re.search(r"--episodes (\d+)", line).group(1)))
+        elif line.startswith("demos-merge "):
+            sources, out = re.fullmatch(r"demos-merge (.+) --out (\S+)", line).groups()
+            parts = [made[src] for src in sources.split()]
+            assert len({task for task, _ in parts}) == 1, line
+            made[out] = (parts[0][0], sum(n for _, n in parts))
         elif line.startswith("train "):
-            t = re.search(r"--data data/(\S+)-iiwa14\.zarr", line).group(1)
+            t, episodes = made[re.search(r"--data (\S+)", line).group(1)]
+            plan[t]["episodes"] = episodes
             plan[t]["stages"].append(int(re.search(r"--steps (\d+)", line).group(1)))
             plan[t]["cameras"] = re.search(r"encoder\.cameras=\[([^\]]*)\]", line).group(1).replace(" ", "").split(",")
     return plan
@@ -63,15 +72,17 @@ def test_the_make_recipe_records_demonstrations_with_the_committed_controller():
     the approach limit, the joint limit's external torque and the working range existed."""
     from scp_wbc.eval.loop_eval import resolved_controller
 
-    options = {re.search(r"--task (\S+)", line).group(1): re.findall(r"--controller-option (\S+)", line)
-               for line in _recipe() if line.startswith("demos ")}
-    assert sorted(options) == sorted(TASKS)
-    for task, opts in options.items():
+    recorded = [(re.search(r"--task (\S+)", line).group(1), re.findall(r"--controller-option (\S+)", line))
+                for line in _recipe() if line.startswith("demos ")]
+    assert sorted({task for task, _ in recorded}) == sorted(TASKS)
+    for task, opts in recorded:
         assert {"normal_alignment.follow_reference=false", "force.friction_compensation=0"} <= set(opts)
         if task == "whiteboard":  # recorded later: today's controller gives its episodes bit for bit
             assert not set(OLD_CONTROLLER) & set(opts)
         else:
             assert set(OLD_CONTROLLER) <= set(opts)
+    options = dict(recorded)
+    assert all(opts == options["windscreen"] for task, opts in recorded if task == "windscreen")
     windscreen = resolved_controller("windscreen", options["windscreen"])
     assert not windscreen["singularity"]["active"] and not windscreen["approach_limit"]["active"]
     assert not windscreen["limits"]["external_torque"] and not windscreen["limits"]["working_range"]
