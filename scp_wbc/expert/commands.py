@@ -52,8 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "names its source. --out is complete or absent (written beside it, then moved); an --out "
                     "that already joins these datasets as they are now is left as it is.")
     m.add_argument("datasets", nargs="+", help="dataset directories (zarr), at least two")
-    m.add_argument("--out", required=True, help="dataset directory (zarr) to write; if it exists it must be a merge of exactly these "
-                        "datasets")
+    m.add_argument("--out", required=True,
+                   help="dataset directory (zarr) to write; if it exists it must be a merge of exactly these datasets")
     m.set_defaults(func=_merge)
 
 
