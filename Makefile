@@ -80,7 +80,8 @@ demos: $(STAMP)
 	    $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY) \
 	    --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
 	    $(OLD_CONTROLLER) --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
-	    $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr --out data/$$t-iiwa14-merged.zarr || exit 1; fi; done
+	    $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr \
+	    --out data/$$t-iiwa14-merged.zarr || exit 1; fi; done
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \
