@@ -82,7 +82,8 @@ def test_the_make_recipe_records_demonstrations_with_the_committed_controller():
         else:
             assert set(OLD_CONTROLLER) <= set(opts)
     options = dict(recorded)
-    assert all(opts == options["windscreen"] for task, opts in recorded if task == "windscreen")
+    # a task's later datasets (the recovery sets) are recorded under its first one's controller
+    assert all(opts == options[task] for task, opts in recorded)
     windscreen = resolved_controller("windscreen", options["windscreen"])
     assert not windscreen["singularity"]["active"] and not windscreen["approach_limit"]["active"]
     assert not windscreen["limits"]["external_torque"] and not windscreen["limits"]["working_range"]
