@@ -86,17 +86,16 @@ demos: $(STAMP)
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \
+	  cams=$$(case $$t in freeform) echo '[wrist, front]';; *) echo '[wrist, side]';; esac) && \
 	  for s in $${STEPS:-$$(case $$t in whiteboard) echo 5000 10000 15000;; *) echo 4000;; esac)}; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
-	    --override train.ckpt_every=250 --override "encoder.cameras=$$(case $$t in freeform) echo '[wrist, front]';; \
-	    *) echo '[wrist, side]';; esac)" --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
+	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
 	  src=runs/train/$$t-iiwa14.pt && if [ $$t = whiteboard ] && [ -z "$$STEPS" ]; then \
 	    $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
 	    --override train.lr=1.5e-4 --override train.proprio_noise=0.05 --override train.ckpt_every=250 \
-	    --override "encoder.cameras=[wrist, side]" --threads 1 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
+	    --override "encoder.cameras=$$cams" --threads 1 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
 	    src=runs/train/$$t-iiwa14-ft.pt; fi && if [ $$t != whiteboard ] && [ -z "$$STEPS" ]; then \
 	    $(SCP) train --data data/$$t-iiwa14-merged.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
-	    --override train.lr=5e-4 --override train.ckpt_every=250 --override "encoder.cameras=$$(case $$t in freeform) \
-	    echo '[wrist, front]';; *) echo '[wrist, side]';; esac)" \
+	    --override train.lr=5e-4 --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
 	    --threads 1 --out runs/train/$$t-iiwa14-ft.pt || exit 1; src=runs/train/$$t-iiwa14-ft.pt; fi && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('$$src', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
