@@ -35,9 +35,10 @@ clean-venv:
 # committed files were made with: 200 demonstrations and three 5000-step training stages on the
 # whiteboard, then a 5000-step fine-tune of those weights (fresh optimiser, lr 1.5e-4, noise of
 # std 0.05 on the normalised proprioception), 100 demonstrations and 4000 steps on the other two
-# tasks; on the free-form surface and the windscreen then 100 more demonstrations that start
-# elsewhere with small stains (RECOVERY) and a 5000-step fine-tune on all 200 (fresh optimiser,
-# lr 5e-4). SCP's prior comes from each task's first dataset alone. EPISODES and STEPS, when
+# tasks; on every task then 100 more demonstrations that start elsewhere with small stains
+# (RECOVERY) and a 5000-step fine-tune on the first set and those (fresh optimiser, lr 5e-4; the
+# whiteboard's with the proprioception noise again). SCP's prior comes from each task's first
+# dataset alone. EPISODES and STEPS, when
 # given, apply to every task (EPISODES to the second sets too), and STEPS drops every fine-tune;
 # the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages
 # ("5000 10000": each later one resumes the previous with its own cosine schedule).
@@ -63,9 +64,8 @@ LATENCY  ?= measured
 SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
 OLD_CONTROLLER = --controller-option singularity.active=false --controller-option approach_limit.active=false \
   --controller-option limits.external_torque=false --controller-option limits.working_range=false
-# the free-form surface's and the windscreen's second sets: 70 % of the episodes start above a point
-# drawn over the stain region, each with 1 to 4 small stains (scp_wbc/expert/start.py;
-# results/README.md sections 53 and 56)
+# each task's second set: 70 % of the episodes start above a point drawn over the stain region, each
+# with 1 to 4 small stains (scp_wbc/expert/start.py; results/README.md sections 53, 56 and 57)
 RECOVERY = --seed 3 --start-spread 0.7 --stain-option 'blob_radius=[0.005, 0.02]' \
   --stain-option 'length=[0.02, 0.08]' --stain-option 'width=[0.008, 0.02]' --stain-option 'count=[1, 4]'
 
@@ -77,12 +77,11 @@ demos: $(STAMP)
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) \
 	  --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
 	  $$(case $$t in whiteboard) ;; *) echo '$(OLD_CONTROLLER)';; esac) --workers 2 --out data/$$t-iiwa14.zarr || exit 1; \
-	  if [ $$t != whiteboard ]; then \
-	    $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY) \
-	    --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
-	    $(OLD_CONTROLLER) --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
-	    $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr \
-	    --out data/$$t-iiwa14-merged.zarr || exit 1; fi; done
+	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY) \
+	  --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
+	  $$(case $$t in whiteboard) ;; *) echo '$(OLD_CONTROLLER)';; esac) --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
+	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr \
+	  --out data/$$t-iiwa14-merged.zarr || exit 1; done
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \
@@ -93,10 +92,11 @@ checkpoints: $(STAMP)
 	    $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
 	    --override train.lr=1.5e-4 --override train.proprio_noise=0.05 --override train.ckpt_every=250 \
 	    --override "encoder.cameras=$$cams" --threads 1 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
-	    src=runs/train/$$t-iiwa14-ft.pt; fi && if [ $$t != whiteboard ] && [ -z "$$STEPS" ]; then \
+	    src=runs/train/$$t-iiwa14-ft.pt; fi && if [ -z "$$STEPS" ]; then \
 	    $(SCP) train --data data/$$t-iiwa14-merged.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
-	    --override train.lr=5e-4 --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
-	    --threads 1 --out runs/train/$$t-iiwa14-ft.pt || exit 1; src=runs/train/$$t-iiwa14-ft.pt; fi && \
+	    --override train.lr=5e-4 $$(case $$t in whiteboard) echo '--override train.proprio_noise=0.05';; esac) \
+	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
+	    --threads 1 --out runs/train/$$t-iiwa14-merged.pt || exit 1; src=runs/train/$$t-iiwa14-merged.pt; fi && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('$$src', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 
