@@ -38,10 +38,10 @@ clean-venv:
 # tasks; on every task then 100 more demonstrations that start elsewhere with small stains
 # (RECOVERY) and a 5000-step fine-tune on the first set and those (fresh optimiser, lr 5e-4; the
 # whiteboard's with the proprioception noise again). SCP's prior comes from each task's first
-# dataset alone. EPISODES and STEPS, when
-# given, apply to every task (EPISODES to the second sets too), and STEPS drops every fine-tune;
-# the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages
-# ("5000 10000": each later one resumes the previous with its own cosine schedule).
+# dataset alone. EPISODES and STEPS, when given, apply to every task (EPISODES to the second sets
+# too), and STEPS drops every fine-tune; the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
+# STEPS may list stages ("5000 10000": each later one resumes the previous with its own cosine
+# schedule). Each task's two sets are recorded under the same controller options (ctl).
 # The free-form policy sees the front camera beside the wrist one, the other two the side camera
 # (the cpu preset's): the choice that did best in closed loop on each task (results/README.md).
 # The committed datasets were recorded with the alignment task's target taken as still
@@ -73,13 +73,13 @@ RECOVERY = --seed 3 --start-spread 0.7 --stain-option 'blob_radius=[0.005, 0.02]
 
 demos: $(STAMP)
 	EPISODES='$(EPISODES)'; for t in $(TASKS); do \
+	  ctl="--controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
+	  $$(case $$t in whiteboard) ;; *) echo '$(OLD_CONTROLLER)';; esac)" && \
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-$$(case $$t in whiteboard) echo 200;; *) echo 100;; esac)} \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) \
-	  --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
-	  $$(case $$t in whiteboard) ;; *) echo '$(OLD_CONTROLLER)';; esac) --workers 2 --out data/$$t-iiwa14.zarr || exit 1; \
+	  $$ctl --workers 2 --out data/$$t-iiwa14.zarr || exit 1; \
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY) \
-	  --controller-option normal_alignment.follow_reference=false --controller-option force.friction_compensation=0 \
-	  $$(case $$t in whiteboard) ;; *) echo '$(OLD_CONTROLLER)';; esac) --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
+	  $$ctl --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
 	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr \
 	  --out data/$$t-iiwa14-merged.zarr || exit 1; done
 
