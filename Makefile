@@ -41,7 +41,9 @@ clean-venv:
 # dataset alone. EPISODES and STEPS, when given, apply to every task (EPISODES to the second sets
 # too), and STEPS drops every fine-tune; the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
 # STEPS may list stages ("5000 10000": each later one resumes the previous with its own cosine
-# schedule). Each task's two sets are recorded under the same controller options (ctl).
+# schedule). Each task's two sets are recorded under the same controller options (ctl). Each stage
+# runs on the torch thread count the committed file's stage ran on (th: one for the first free-form
+# and windscreen stages, two for the rest), as runs on 1 and 2 threads give other weights.
 # The free-form policy sees the front camera beside the wrist one, the other two the side camera
 # (the cpu preset's): the choice that did best in closed loop on each task (results/README.md).
 # The committed datasets were recorded with the alignment task's target taken as still
@@ -86,17 +88,19 @@ demos: $(STAMP)
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \
 	  cams=$$(case $$t in freeform) echo '[wrist, front]';; *) echo '[wrist, side]';; esac) && \
+	  th=$$(case $$t in whiteboard) echo 2;; *) echo 1;; esac) && \
 	  for s in $${STEPS:-$$(case $$t in whiteboard) echo 5000 10000 15000;; *) echo 4000;; esac)}; do $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps $$s --resume \
-	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" --threads 1 --out runs/train/$$t-iiwa14.pt || exit 1; done && \
+	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" --threads $$th --out runs/train/$$t-iiwa14.pt \
+	    || exit 1; done && \
 	  src=runs/train/$$t-iiwa14.pt && if [ $$t = whiteboard ] && [ -z "$$STEPS" ]; then \
 	    $(SCP) train --data data/$$t-iiwa14.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
 	    --override train.lr=1.5e-4 --override train.proprio_noise=0.05 --override train.ckpt_every=250 \
-	    --override "encoder.cameras=$$cams" --threads 1 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
+	    --override "encoder.cameras=$$cams" --threads 2 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
 	    src=runs/train/$$t-iiwa14-ft.pt; fi && if [ -z "$$STEPS" ]; then \
 	    $(SCP) train --data data/$$t-iiwa14-merged.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
 	    --override train.lr=5e-4 $$(case $$t in whiteboard) echo '--override train.proprio_noise=0.05';; esac) \
 	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
-	    --threads 1 --out runs/train/$$t-iiwa14-merged.pt || exit 1; src=runs/train/$$t-iiwa14-merged.pt; fi && \
+	    --threads 2 --out runs/train/$$t-iiwa14-merged.pt || exit 1; src=runs/train/$$t-iiwa14-merged.pt; fi && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('$$src', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 

@@ -5,13 +5,17 @@ Randomness is a pure function of (seed, step): the sample order comes from a
 drawn for the whole global batch from a generator seeded with (seed, step), each rank taking
 its rows. Hence a run with W processes and global batch B follows the same trajectory as one
 process with batch B (up to floating-point summation order), and a resumed run continues
-exactly where the checkpoint left off.
+exactly where the checkpoint left off, provided it runs on as many torch CPU threads: the
+thread count changes the summation order of the CPU kernels, so runs on 1 and on 2 threads part in
+the last bits within a few steps. The history records the count of every run (``threads``: rows of
+[first step, threads]).
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import logging
 import math
 import os
 import time
@@ -33,6 +37,8 @@ from scp_wbc.policy.config import PolicyConfig, config_diff
 from scp_wbc.policy.dataset import SequenceDataset, ShapeMeta, split_episodes
 from scp_wbc.policy.diffusion import DiffusionPolicy, rotvec_to_matrix, tilt_rot6d
 from scp_wbc.policy.ema import EMA
+
+log = logging.getLogger(__name__)
 
 #: Config keys that may change when resuming.
 RESUMABLE_KEYS = ("train.steps", "train.val_every", "train.ckpt_every", "train.val_batches")
@@ -153,6 +159,12 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
         history = ck.extra.get("history", history)
     elif init_from is not None:
         history["init_from"] = _init_weights(Path(init_from), cfg, policy, ema, ds.shape_meta, dev)
+    threads = torch.get_num_threads()
+    earlier = {int(n) for _, n in history.get("threads", [])}
+    if earlier and earlier != {threads}:
+        log.warning("%s: resumed on %d torch threads, earlier steps ran on %s: the weights will not be the bits "
+                    "a run on one thread count gives", out, threads, sorted(earlier))
+    history.setdefault("threads", []).append([start, threads])
     ema.model.to(dev)
     if world > 1:
         model = DistributedDataParallel(policy, device_ids=[dev.index] if dev.type == "cuda" else None)

@@ -37,7 +37,7 @@ def _recipe(*args: str) -> list[str]:
 def _per_task(lines: list[str]) -> dict[str, dict]:
     """Per task: the episodes of the dataset its last training stage reads (a merge counts its
     sources'), every stage's steps in order, and the cameras of the last stage."""
-    plan: dict[str, dict] = {t: {"episodes": None, "stages": [], "cameras": None} for t in TASKS}
+    plan: dict[str, dict] = {t: {"episodes": None, "stages": [], "threads": [], "cameras": None} for t in TASKS}
     made: dict[str, tuple[str, int]] = {}  # dataset path -> (task, episodes)
     for line in lines:
         if line.startswith("demos "):
@@ -52,8 +52,31 @@ def _per_task(lines: list[str]) -> dict[str, dict]:
             t, episodes = made[re.search(r"--data (\S+)", line).group(1)]
             plan[t]["episodes"] = episodes
             plan[t]["stages"].append(int(re.search(r"--steps (\d+)", line).group(1)))
+            plan[t]["threads"].append(int(re.search(r"--threads (\d+)", line).group(1)))
             plan[t]["cameras"] = re.search(r"encoder\.cameras=\[([^\]]*)\]", line).group(1).replace(" ", "").split(",")
     return plan
+
+
+#: torch threads of each training stage the committed files went through (results/README.md:
+#: sections 2, 9, 10 and 20, and the fine-tunes of sections 54, 56 and 57). Runs on 1 and on 2 threads
+#: part in the last bits within a few steps, so the recipe must use the same counts to give the files.
+COMMITTED_THREADS = {"whiteboard": [2, 2, 2, 2, 2], "freeform": [1, 2], "windscreen": [1, 2]}
+
+
+def test_the_make_recipe_trains_on_the_thread_counts_of_the_committed_files(default_plan):
+    for t in TASKS:
+        assert default_plan[t]["threads"] == COMMITTED_THREADS[t], t
+        ck_threads = _checkpoint_threads(t)
+        if ck_threads is not None:  # a file trained since the thread count is recorded
+            assert default_plan[t]["threads"][-1] == ck_threads, t
+
+
+def _checkpoint_threads(task: str) -> int | None:
+    """Thread count of the last run of the committed file's last stage, where its history records it."""
+    from scp_wbc.policy.checkpoint import load_checkpoint
+
+    rows = load_checkpoint(checkpoints_dir() / f"{task}-iiwa14.pt").extra.get("history", {}).get("threads")
+    return int(rows[-1][1]) if rows else None
 
 
 def test_the_make_recipe_overrides_apply_to_every_task():

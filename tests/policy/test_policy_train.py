@@ -1,4 +1,5 @@
 import json
+import logging
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from scp_wbc.policy.config import apply_overrides
 from scp_wbc.policy.train import train
 
 
-def test_train_checkpoint_plot_and_exact_resume(tiny_data, tiny_config, tmp_path):
+def test_train_checkpoint_plot_and_exact_resume(tiny_data, tiny_config, tmp_path, caplog):
     cfg = tiny_config("train.steps=6", "train.ckpt_every=3", "train.val_every=3")
     full = train(tiny_data, cfg, tmp_path / "full.pt", seed=1, progress=False)
     assert len(full.losses) == 6 and all(np.isfinite(full.losses))
@@ -29,13 +30,24 @@ def test_train_checkpoint_plot_and_exact_resume(tiny_data, tiny_config, tmp_path
     assert load_checkpoint(tmp_path / "part.pt").step == 3
     resumed = train(tiny_data, cfg, tmp_path / "part.pt", seed=1, resume=True, progress=False)
     assert resumed.losses == pytest.approx(full.losses, rel=1e-5)
+    n = torch.get_num_threads()
+    assert load_checkpoint(tmp_path / "full.pt").extra["history"]["threads"] == [[0, n]]
+    assert load_checkpoint(tmp_path / "part.pt").extra["history"]["threads"] == [[0, n], [3, n]]
     a, b = load_checkpoint(tmp_path / "full.pt"), load_checkpoint(tmp_path / "part.pt")
     for k, v in a.ema_policy.state_dict().items():
         torch.testing.assert_close(b.ema_policy.state_dict()[k], v, rtol=1e-5, atol=1e-6)
-    # extending a finished run continues from its last step
-    longer = train(tiny_data, apply_overrides(cfg, ["train.steps=7"]), tmp_path / "part.pt", seed=1, resume=True,
-                   progress=False)
+    # extending a finished run continues from its last step; on another thread count it says so
+    other = 1 if n > 1 else 2
+    torch.set_num_threads(other)
+    try:
+        with caplog.at_level(logging.WARNING, logger="scp_wbc.policy.train"):
+            longer = train(tiny_data, apply_overrides(cfg, ["train.steps=7"]), tmp_path / "part.pt", seed=1,
+                           resume=True, progress=False)
+    finally:
+        torch.set_num_threads(n)
     assert len(longer.losses) == 7 and longer.losses[:6] == resumed.losses
+    assert f"resumed on {other} torch threads, earlier steps ran on [{n}]" in caplog.text
+    assert load_checkpoint(tmp_path / "part.pt").extra["history"]["threads"][-1] == [6, other]
     with pytest.raises(CheckpointError, match="seed"):
         train(tiny_data, cfg, tmp_path / "part.pt", seed=2, resume=True, progress=False)
     # a schedule shorter than the checkpoint's step is refused, and the checkpoint is left as it was
