@@ -162,8 +162,8 @@ def train(data: str | Path, cfg: PolicyConfig, out: str | Path, *, seed: int = 0
     threads = torch.get_num_threads()
     earlier = {int(n) for _, n in history.get("threads", [])}
     if earlier and earlier != {threads}:
-        log.warning("%s: resumed on %d torch threads, earlier steps ran on %s: the weights will not be the bits "
-                    "a run on one thread count gives", out, threads, sorted(earlier))
+        log.warning("%s: resumed on %d torch threads, earlier steps ran on %s: the weights will differ in their "
+                    "last bits from those of a run on one thread count", out, threads, sorted(earlier))
     history.setdefault("threads", []).append([start, threads])
     ema.model.to(dev)
     if world > 1:

@@ -36,7 +36,7 @@ def _recipe(*args: str) -> list[str]:
 
 def _per_task(lines: list[str]) -> dict[str, dict]:
     """Per task: the episodes of the dataset its last training stage reads (a merge counts its
-    sources'), every stage's steps in order, and the cameras of the last stage."""
+    sources'), every stage's steps and torch threads in order, and the cameras of the last stage."""
     plan: dict[str, dict] = {t: {"episodes": None, "stages": [], "threads": [], "cameras": None} for t in TASKS}
     made: dict[str, tuple[str, int]] = {}  # dataset path -> (task, episodes)
     for line in lines:
