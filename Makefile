@@ -37,8 +37,9 @@ clean-venv:
 # std 0.05 on the normalised proprioception), 100 demonstrations and 4000 steps on the other two
 # tasks; on every task then 100 more demonstrations that start elsewhere with small stains
 # (RECOVERY) and a 5000-step fine-tune on the first set and those (fresh optimiser, lr 5e-4; the
-# whiteboard's with the proprioception noise again). SCP's prior comes from each task's first
-# dataset alone. EPISODES and STEPS, when given, apply to every task (EPISODES to the second sets
+# whiteboard's with the proprioception noise again); on the windscreen then 100 more drawn so on
+# another seed (RECOVERY2) and one more such fine-tune on all 300. SCP's prior comes from each
+# task's first dataset alone. EPISODES and STEPS, when given, apply to every task (EPISODES to the second sets
 # too), and STEPS drops every fine-tune; the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
 # STEPS may list stages ("5000 10000": each later one resumes the previous with its own cosine
 # schedule). Each task's two sets are recorded under the same controller options (ctl). Each stage
@@ -67,9 +68,12 @@ SCP      = OMP_NUM_THREADS=1 MUJOCO_GL=egl $(VENV)/bin/scp-wbc
 OLD_CONTROLLER = --controller-option singularity.active=false --controller-option approach_limit.active=false \
   --controller-option limits.external_torque=false --controller-option limits.working_range=false
 # each task's second set: 70 % of the episodes start above a point drawn over the stain region, each
-# with 1 to 4 small stains (scp_wbc/expert/start.py; results/README.md sections 53, 56 and 57)
-RECOVERY = --seed 3 --start-spread 0.7 --stain-option 'blob_radius=[0.005, 0.02]' \
+# with 1 to 4 small stains (scp_wbc/expert/start.py; results/README.md sections 53, 56 and 57); the
+# windscreen's third set is drawn so too, on another seed (section 59)
+SPREAD   = --start-spread 0.7 --stain-option 'blob_radius=[0.005, 0.02]' \
   --stain-option 'length=[0.02, 0.08]' --stain-option 'width=[0.008, 0.02]' --stain-option 'count=[1, 4]'
+RECOVERY = --seed 3 $(SPREAD)
+RECOVERY2 = --seed 4 $(SPREAD)
 
 .PHONY: demos checkpoints results
 
@@ -83,7 +87,12 @@ demos: $(STAMP)
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY) \
 	  $$ctl --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
 	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr \
-	  --out data/$$t-iiwa14-merged.zarr || exit 1; done
+	  --out data/$$t-iiwa14-merged.zarr || exit 1; \
+	  if [ $$t = windscreen ]; then \
+	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY2) \
+	  $$ctl --workers 2 --out data/$$t-iiwa14-recovery2.zarr && \
+	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr data/$$t-iiwa14-recovery2.zarr \
+	  --out data/$$t-iiwa14-merged2.zarr || exit 1; fi; done
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \
@@ -101,6 +110,10 @@ checkpoints: $(STAMP)
 	    --override train.lr=5e-4 $$(case $$t in whiteboard) echo '--override train.proprio_noise=0.05';; esac) \
 	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
 	    --threads 2 --out runs/train/$$t-iiwa14-merged.pt || exit 1; src=runs/train/$$t-iiwa14-merged.pt; fi && \
+	  if [ $$t = windscreen ] && [ -z "$$STEPS" ]; then \
+	    $(SCP) train --data data/$$t-iiwa14-merged2.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
+	    --override train.lr=5e-4 --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
+	    --threads 2 --out runs/train/$$t-iiwa14-merged2.pt || exit 1; src=runs/train/$$t-iiwa14-merged2.pt; fi && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('$$src', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 
