@@ -39,10 +39,10 @@ clean-venv:
 # (RECOVERY) and a 5000-step fine-tune on the first set and those (fresh optimiser, lr 5e-4; the
 # whiteboard's with the proprioception noise again); on the windscreen then 100 more drawn so on
 # another seed (RECOVERY2) and one more such fine-tune on all 300. SCP's prior comes from each
-# task's first dataset alone. EPISODES and STEPS, when given, apply to every task (EPISODES to the second sets
-# too), and STEPS drops every fine-tune; the paper's protocol is EPISODES=200 GROUPS=5 TRIALS=20.
-# STEPS may list stages ("5000 10000": each later one resumes the previous with its own cosine
-# schedule). Each task's two sets are recorded under the same controller options (ctl). Each stage
+# task's first dataset alone. EPISODES and STEPS, when given, apply to every task (EPISODES to the
+# later sets too), and STEPS drops every fine-tune; the paper's protocol is EPISODES=200 GROUPS=5
+# TRIALS=20. STEPS may list stages ("5000 10000": each later one resumes the previous with its own
+# cosine schedule). A task's sets are all recorded under the same controller options (ctl). Each stage
 # runs on the torch thread count the committed file's stage ran on (th: one for the first free-form
 # and windscreen stages, two for the rest), as runs on 1 and 2 threads give other weights.
 # The free-form policy sees the front camera beside the wrist one, the other two the side camera
