@@ -106,14 +106,11 @@ checkpoints: $(STAMP)
 	    --override train.lr=1.5e-4 --override train.proprio_noise=0.05 --override train.ckpt_every=250 \
 	    --override "encoder.cameras=$$cams" --threads 2 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
 	    src=runs/train/$$t-iiwa14-ft.pt; fi && if [ -z "$$STEPS" ]; then \
-	    $(SCP) train --data data/$$t-iiwa14-merged.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
+	    for m in merged $$(case $$t in windscreen) echo merged2;; esac); do \
+	    $(SCP) train --data data/$$t-iiwa14-$$m.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
 	    --override train.lr=5e-4 $$(case $$t in whiteboard) echo '--override train.proprio_noise=0.05';; esac) \
 	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
-	    --threads 2 --out runs/train/$$t-iiwa14-merged.pt || exit 1; src=runs/train/$$t-iiwa14-merged.pt; fi && \
-	  if [ $$t = windscreen ] && [ -z "$$STEPS" ]; then \
-	    $(SCP) train --data data/$$t-iiwa14-merged2.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
-	    --override train.lr=5e-4 --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \
-	    --threads 2 --out runs/train/$$t-iiwa14-merged2.pt || exit 1; src=runs/train/$$t-iiwa14-merged2.pt; fi && \
+	    --threads 2 --out runs/train/$$t-iiwa14-$$m.pt || exit 1; src=runs/train/$$t-iiwa14-$$m.pt; done; fi && \
 	  $(PY) -c "from scp_wbc.policy.export import export_checkpoint as e; e('$$src', 'checkpoints/$$t-iiwa14.pt')" && \
 	  $(SCP) prior --demos data/$$t-iiwa14.zarr --checkpoint checkpoints/$$t-iiwa14.pt; done
 
