@@ -37,14 +37,15 @@ clean-venv:
 # std 0.05 on the normalised proprioception), 100 demonstrations and 4000 steps on the other two
 # tasks; on every task then 100 more demonstrations that start elsewhere with small stains
 # (RECOVERY) and a 5000-step fine-tune on the first set and those (fresh optimiser, lr 5e-4; the
-# whiteboard's with the proprioception noise again); on the windscreen then 100 more drawn so on
-# another seed (RECOVERY2) and one more such fine-tune on all 300. SCP's prior comes from each
-# task's first dataset alone. EPISODES and STEPS, when given, apply to every task (EPISODES to the
-# later sets too), and STEPS drops every fine-tune; the paper's protocol is EPISODES=200 GROUPS=5
-# TRIALS=20. STEPS may list stages ("5000 10000": each later one resumes the previous with its own
-# cosine schedule). A task's sets are all recorded under the same controller options (ctl). Each stage
-# runs on the torch thread count the committed file's stage ran on (th: one for the first free-form
-# and windscreen stages, two for the rest), as runs on 1 and 2 threads give other weights.
+# whiteboard's with the proprioception noise again); on the free-form surface and the windscreen
+# then 100 more drawn so on another seed (RECOVERY2) and one more such fine-tune on all 300.
+# SCP's prior comes from each task's first dataset alone. EPISODES and STEPS, when given, apply to
+# every task (EPISODES to the later sets too), and STEPS drops every fine-tune; the paper's protocol
+# is EPISODES=200 GROUPS=5 TRIALS=20. STEPS may list stages ("5000 10000": each later one resumes
+# the previous with its own cosine schedule). A task's sets are all recorded under the same
+# controller options (ctl). Each stage runs on the torch thread count the committed file's stage
+# ran on (th: one for the first free-form and windscreen stages, two for the rest), as runs on 1
+# and 2 threads give other weights.
 # The free-form policy sees the front camera beside the wrist one, the other two the side camera
 # (the cpu preset's): the choice that did best in closed loop on each task (results/README.md).
 # The committed datasets were recorded with the alignment task's target taken as still
@@ -69,7 +70,7 @@ OLD_CONTROLLER = --controller-option singularity.active=false --controller-optio
   --controller-option limits.external_torque=false --controller-option limits.working_range=false
 # each task's second set: 70 % of the episodes start above a point drawn over the stain region, each
 # with 1 to 4 small stains (scp_wbc/expert/start.py; results/README.md sections 53, 56 and 57); the
-# windscreen's third set is drawn so too, on another seed (section 59)
+# free-form surface's and the windscreen's third sets are drawn so too, on another seed (sections 59, 60)
 SPREAD   = --start-spread 0.7 --stain-option 'blob_radius=[0.005, 0.02]' \
   --stain-option 'length=[0.02, 0.08]' --stain-option 'width=[0.008, 0.02]' --stain-option 'count=[1, 4]'
 RECOVERY = --seed 3 $(SPREAD)
@@ -88,7 +89,7 @@ demos: $(STAMP)
 	  $$ctl --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
 	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr \
 	  --out data/$$t-iiwa14-merged.zarr || exit 1; \
-	  if [ $$t = windscreen ]; then \
+	  if [ $$t != whiteboard ]; then \
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY2) \
 	  $$ctl --workers 2 --out data/$$t-iiwa14-recovery2.zarr && \
 	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr data/$$t-iiwa14-recovery2.zarr \
@@ -106,7 +107,7 @@ checkpoints: $(STAMP)
 	    --override train.lr=1.5e-4 --override train.proprio_noise=0.05 --override train.ckpt_every=250 \
 	    --override "encoder.cameras=$$cams" --threads 2 --out runs/train/$$t-iiwa14-ft.pt || exit 1; \
 	    src=runs/train/$$t-iiwa14-ft.pt; fi && if [ -z "$$STEPS" ]; then \
-	    for m in merged $$(case $$t in windscreen) echo merged2;; esac); do \
+	    for m in merged $$(case $$t in whiteboard) ;; *) echo merged2;; esac); do \
 	    $(SCP) train --data data/$$t-iiwa14-$$m.zarr --config cpu --seed 0 --steps 5000 --resume --init-from $$src \
 	    --override train.lr=5e-4 $$(case $$t in whiteboard) echo '--override train.proprio_noise=0.05';; esac) \
 	    --override train.ckpt_every=250 --override "encoder.cameras=$$cams" \

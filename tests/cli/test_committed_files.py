@@ -58,10 +58,10 @@ def _per_task(lines: list[str]) -> dict[str, dict]:
 
 
 #: torch threads of each training stage the committed files went through (results/README.md:
-#: sections 2, 9, 10 and 20, the fine-tunes of sections 54, 56 and 57, the windscreen's second of
-#: section 59). Runs on 1 and on 2 threads part in the last bits within a few steps, so the recipe
+#: sections 2, 9, 10 and 20, the fine-tunes of sections 54, 56 and 57, the second ones of sections
+#: 59 and 60). Runs on 1 and on 2 threads part in the last bits within a few steps, so the recipe
 #: must use the same counts to give the files.
-COMMITTED_THREADS = {"whiteboard": [2, 2, 2, 2, 2], "freeform": [1, 2], "windscreen": [1, 2, 2]}
+COMMITTED_THREADS = {"whiteboard": [2, 2, 2, 2, 2], "freeform": [1, 2, 2], "windscreen": [1, 2, 2]}
 
 
 def test_the_make_recipe_trains_on_the_thread_counts_of_the_committed_files(default_plan):
