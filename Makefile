@@ -85,15 +85,11 @@ demos: $(STAMP)
 	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-$$(case $$t in whiteboard) echo 200;; *) echo 100;; esac)} \
 	  --seed $$(case $$t in whiteboard) echo 0;; freeform) echo 1;; *) echo 2;; esac) \
 	  $$ctl --workers 2 --out data/$$t-iiwa14.zarr || exit 1; \
-	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY) \
-	  $$ctl --workers 2 --out data/$$t-iiwa14-recovery.zarr && \
-	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr \
-	  --out data/$$t-iiwa14-merged.zarr || exit 1; \
-	  if [ $$t != whiteboard ]; then \
-	  $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} $(RECOVERY2) \
-	  $$ctl --workers 2 --out data/$$t-iiwa14-recovery2.zarr && \
-	  $(SCP) demos-merge data/$$t-iiwa14.zarr data/$$t-iiwa14-recovery.zarr data/$$t-iiwa14-recovery2.zarr \
-	  --out data/$$t-iiwa14-merged2.zarr || exit 1; fi; done
+	  srcs=data/$$t-iiwa14.zarr; for n in '' $$(case $$t in whiteboard) ;; *) echo 2;; esac); do \
+	    case $$n in '') set -- $(RECOVERY);; 2) set -- $(RECOVERY2);; esac; \
+	    $(SCP) demos --task $$t --robot iiwa14 --episodes $${EPISODES:-100} "$$@" \
+	    $$ctl --workers 2 --out data/$$t-iiwa14-recovery$$n.zarr && srcs="$$srcs data/$$t-iiwa14-recovery$$n.zarr" && \
+	    $(SCP) demos-merge $$srcs --out data/$$t-iiwa14-merged$$n.zarr || exit 1; done; done
 
 checkpoints: $(STAMP)
 	STEPS='$(STEPS)'; for t in $(TASKS); do \
